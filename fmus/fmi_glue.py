@@ -1,0 +1,200 @@
+"""pythonfmu glue shared by the four FMUs: variables with units, FMU state, errors.
+
+pythonfmu 0.7 cannot write units, and its FMU state holds only registered
+variables. :class:`GlueSlave` adds both: every variable is declared once with
+its unit and description, the model description gains ``UnitDefinitions``,
+and ``get/setFMUstate`` save every attribute named in ``state_attributes``.
+
+No Python exception may leave an FMI call: pythonfmu 0.7.0 reports it as
+fmi2Fatal after releasing the slave object, and releases it again in
+fmi2FreeInstance, which crashes the host. So bad parameters are logged with
+status fmi2Error at exitInitializationMode, and every later doStep is refused
+with fmi2Discard, naming the problem again.
+"""
+import copy
+import dataclasses
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real, String
+from pythonfmu.enums import Fmi2Status
+
+from .numerics import euler_step, rk4_integrate
+from .parameters import ParameterError
+
+
+class _UnitReal(Real):
+    """A Real variable that writes its ``unit`` attribute."""
+
+    def __init__(self, name, unit, **kwargs):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self):
+        node = super().to_xml()
+        if self.unit:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+class GlueSlave(Fmi2Slave):
+    """Base slave: declaration helpers, units and complete FMU state."""
+
+    author = "flexcosim"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.state_attributes = []
+        self._units = []
+        self.failure = ""
+
+    def declare(self, name, causality, unit, description, getter=None, start=None):
+        """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it)."""
+        kwargs = dict(causality=causality, description=description, getter=getter)
+        if causality == Fmi2Causality.parameter:
+            kwargs["variability"] = Fmi2Variability.fixed
+        elif causality == Fmi2Causality.output:
+            kwargs["initial"] = Fmi2Initial.exact
+        if getter is None:
+            setattr(self, name, float(start))
+            self.state_attributes.append(name)
+        self.register_variable(_UnitReal(name, unit, **kwargs))
+        if unit and unit not in self._units:
+            self._units.append(unit)
+
+    def declare_string(self, name, description, start):
+        """Register a fixed String parameter."""
+        setattr(self, name, start)
+        self.state_attributes.append(name)
+        self.register_variable(
+            String(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                   description=description)
+        )
+
+    def declare_parameters(self, parameter_class):
+        """Register every field of a parameter dataclass as a fixed parameter."""
+        for f in dataclasses.fields(parameter_class):
+            self.declare(f.name, Fmi2Causality.parameter, f.metadata["unit"],
+                         f.metadata["description"], start=f.default)
+
+    def build_parameters(self, parameter_class):
+        """The parameter dataclass from the current values; a bad value raises ParameterError."""
+        return parameter_class(**{f.name: getattr(self, f.name) for f in dataclasses.fields(parameter_class)})
+
+    def configure(self):
+        """Validate parameters and set up the internal state (subclasses); may raise ParameterError."""
+
+    def advance(self, current_time, step_size):
+        """Advance the model over one communication step (subclasses)."""
+        raise NotImplementedError
+
+    def exit_initialization_mode(self):
+        try:
+            self.configure()
+        except Exception as error:  # see the module docstring
+            self.failure = f"{self.instance_name}: {error}"
+            self.log(self.failure, Fmi2Status.error)
+
+    def do_step(self, current_time, step_size):
+        if self.failure:
+            self.log(f"doStep refused: {self.failure}", Fmi2Status.discard)
+            return False
+        try:
+            self.advance(current_time, step_size)
+        except Exception as error:  # see the module docstring
+            self.log(f"doStep at t = {current_time!r} failed: {error}", Fmi2Status.discard)
+            return False
+        return True
+
+    def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
+        root = super().to_xml(model_options)
+        units = Element("UnitDefinitions")
+        for unit in self._units:
+            SubElement(units, "Unit", attrib={"name": unit})
+        position = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(position, units)
+        return root
+
+    def _get_fmu_state(self):
+        return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
+
+    def _set_fmu_state(self, state):
+        for name, value in state.items():
+            setattr(self, name, copy.deepcopy(value))
+        try:
+            self.after_state_restored()
+        except Exception as error:  # see the module docstring
+            self.failure = f"{self.instance_name}: restored state is invalid: {error}"
+            self.log(self.failure, Fmi2Status.error)
+
+    def after_state_restored(self):
+        """Recompute whatever derives from the saved attributes (hook)."""
+
+
+class ControllerSlave(GlueSlave):
+    """A controller FMU around a law module of :mod:`fmus.controller`.
+
+    Outputs are computed from the current inputs and states whenever they
+    are read (direct feedthrough). ``do_step`` advances the states over the
+    step with the inputs held, as ``observer_method`` says.
+    """
+
+    law = None  # the law module, set by each FMU class
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        law = self.law
+        self.declare_parameters(law.Parameters)
+        self._P = law.Parameters()
+        if law.STATES:
+            self.declare_string(
+                "observer_method",
+                "How the controller states advance over a step: 'rk4' (the ODE with inputs held)"
+                " or 'euler' (one explicit Euler update, as a digital controller)", "rk4")
+            self.declare("max_step", Fmi2Causality.parameter, "s",
+                         "Longest RK4 sub-step of observer_method 'rk4'", start=1e-3)
+        for name in law.INPUTS:
+            unit = "rad/s" if name.startswith("dq") else "rad"
+            self.declare(name, Fmi2Causality.input, unit, f"Measured {name} from the plant", start=0.0)
+        self.x_c = [0.0] * len(law.STATES)
+        self.state_attributes += ["x_c", "_P_values"]
+        self._P_values = {}
+        for i in (0, 1):
+            self.declare(f"i_m{i + 1}", Fmi2Causality.output, "A",
+                         f"Motor {i + 1} current command", getter=lambda i=i: self.command()[i])
+        for k, name in enumerate(law.STATES):
+            unit = "rad" if name.startswith("x_c") else ""
+            self.declare(name, Fmi2Causality.output, unit, f"Controller state {name}",
+                         getter=lambda k=k: self.x_c[k])
+        self.declare("H_c", Fmi2Causality.output, "J",
+                     "Controller part of the closed-loop storage (see README)",
+                     getter=lambda: self.law.storage(self._P, self.x_c, self.measurements()))
+
+    def measurements(self):
+        return [getattr(self, name) for name in self.law.INPUTS]
+
+    def command(self):
+        return self.law.control(self._P, self.x_c, self.measurements())
+
+    def configure(self):
+        self._P = self.build_parameters(self.law.Parameters)
+        self._P_values = dataclasses.asdict(self._P)
+        if self.law.STATES:
+            if self.observer_method not in ("rk4", "euler"):
+                raise ParameterError(f"observer_method = {self.observer_method!r} must be 'rk4' or 'euler'")
+            if not self.max_step > 0.0:
+                raise ParameterError(f"max_step = {self.max_step!r} must be > 0")
+
+    def after_state_restored(self):
+        if self._P_values:
+            self._P = self.law.Parameters(**self._P_values)
+
+    def advance(self, current_time, step_size):
+        if not self.law.STATES:
+            return
+        y = self.measurements()
+        f = lambda x: self.law.state_derivative(self._P, x, y)  # noqa: E731
+        if self.observer_method == "euler":
+            self.x_c = euler_step(f, self.x_c, step_size)
+        else:
+            self.x_c = rk4_integrate(f, self.x_c, step_size, self.max_step)

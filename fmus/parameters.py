@@ -1,0 +1,47 @@
+"""Declaring and validating the parameters of an equation module (stdlib only).
+
+Each model's parameters are one frozen dataclass. A field carries its default,
+unit and description, so the FMU glue, the orchestrator and the README all
+read the same declaration.
+"""
+import dataclasses
+import math
+
+
+class ParameterError(ValueError):
+    """A parameter value violates the model's assumptions."""
+
+
+def param(default, unit, description):
+    """Declare a Real parameter field with its unit and description."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "description": description})
+
+
+def describe(cls):
+    """Return ``[(name, default, unit, description), ...]`` for a parameter dataclass."""
+    return [
+        (f.name, f.default, f.metadata["unit"], f.metadata["description"])
+        for f in dataclasses.fields(cls)
+    ]
+
+
+def pair(obj, stem):
+    """Return ``(obj.<stem>1, obj.<stem>2)``: the per-joint values of a diagonal matrix."""
+    return getattr(obj, stem + "1"), getattr(obj, stem + "2")
+
+
+def require(obj, names, positive=True):
+    """Raise ParameterError unless every named field is finite and > 0 (or >= 0)."""
+    for name in names:
+        value = getattr(obj, name)
+        ok = math.isfinite(value) and (value > 0.0 if positive else value >= 0.0)
+        if not ok:
+            bound = "> 0" if positive else ">= 0"
+            raise ParameterError(f"{type(obj).__name__}: {name} = {value!r} must be finite and {bound}")
+
+
+def require_finite(obj, names):
+    """Raise ParameterError unless every named field is a finite number."""
+    for name in names:
+        if not math.isfinite(getattr(obj, name)):
+            raise ParameterError(f"{type(obj).__name__}: {name} = {getattr(obj, name)!r} must be finite")

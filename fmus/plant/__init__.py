@@ -1,0 +1,1 @@
+"""The flexible-joint robot of the paper: equations and FMU glue."""

@@ -1,0 +1,175 @@
+"""Build the four FMUs from the stdlib-only sources in :mod:`fmus`.
+
+Bundling scheme. pythonfmu FMUs in one process share one interpreter and its
+``sys.modules``. So that an FMU always runs its own code, each FMU carries
+the modules of :mod:`fmus` that its glue imports (found by following the
+relative imports), as a private package named ``fc_<digest>``; ``<digest>``
+hashes the model name, those files and the pythonfmu version. The FMU's
+entry script, ``<Model>_<digest>.py``, is a one-line import from it. FMUs of
+different models, or built from different sources, never share a module;
+instances of one FMU share identical ones.
+
+The digest also makes rebuilding incremental: an FMU whose entry script
+already carries the current digest is left as it is.
+"""
+import ast
+import hashlib
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from .errors import FlexcosimError
+
+#: model name -> (module inside ``fmus``, one-line description)
+MODELS = {
+    "FlexJointPlant": ("plant.flexjointplant_fmu", "the flexible-joint robot, eq. sys"),
+    "PiPbc": ("controller.pipbc_fmu", "PI-PBC, Prop. 1"),
+    "SatPbc": ("controller.satpbc_fmu", "saturated position-only PBC, Prop. 2"),
+    "SatIntPbc": ("controller.satintpbc_fmu", "Prop. 2 with integral-like state, Prop. 3"),
+}
+
+DEFAULT_OUT = Path("build") / "fmus"
+
+# pythonfmu 0.7.0 re-executes the entry script on every fmi2Instantiate and then
+# releases a reference to the module's globals that it only borrowed
+# (NTNU-IHB/PythonFMU#228): a second instance then fails with "module has no
+# attribute" or crashes. Each execution of this script pins one reference, which
+# balances that release exactly.
+_ENTRY_SCRIPT = '''"""Entry point of the {model} FMU; its code is the bundled package fc_{key}."""
+globals().setdefault("_pins", []).append(globals())  # balances pythonfmu 0.7.0 (PythonFMU#228)
+from fc_{key}.{module} import {model}  # noqa: E402,F401
+'''
+
+
+class BuildError(FlexcosimError):
+    """An FMU could not be built; the message says why."""
+
+
+def default_sources():
+    """The ``fmus`` source tree that ships with this installation."""
+    import fmus
+
+    return Path(fmus.__file__).resolve().parent
+
+
+def _module_file(source_dir, module):
+    path = Path(source_dir, *module.split("."))
+    return path.with_suffix(".py") if path.with_suffix(".py").is_file() else path / "__init__.py"
+
+
+def bundle_files(source_dir, module):
+    """Relative paths of ``module`` and every module of the tree it imports, with their ``__init__``s."""
+    source_dir = Path(source_dir)
+    files, todo = set(), [module]
+    while todo:
+        name = todo.pop()
+        path = _module_file(source_dir, name)
+        rel = path.relative_to(source_dir)
+        if rel in files or not path.is_file():
+            continue
+        files.add(rel)
+        files.update(p / "__init__.py" for p in rel.parents)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level > 0:
+                base = package.split(".") if package else []
+                base = base[: len(base) - (node.level - 1)]
+                stem = base + (node.module.split(".") if node.module else [])
+                todo += [".".join(stem)] * bool(node.module) + [".".join(stem + [a.name]) for a in node.names]
+    return sorted(f for f in files if (source_dir / f).is_file())
+
+
+def digest(source_dir, model, files):
+    """Short hash of the model name, its bundled files (path and content) and the pythonfmu version."""
+    import pythonfmu
+
+    h = hashlib.sha256(f"{model}\npythonfmu {pythonfmu.__version__}\n".encode())
+    for rel in files:
+        h.update(rel.as_posix().encode() + b"\0" + (Path(source_dir) / rel).read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def built_digest(fmu_path):
+    """The digest an existing FMU was built from, or None."""
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            stem = z.read("resources/slavemodule.txt").decode().strip()
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return None
+    return stem.rpartition("_")[2] or None
+
+
+def _check_sources(source_dir):
+    if not (source_dir / "__init__.py").is_file():
+        raise BuildError(f"FMU sources not found: {source_dir} has no __init__.py")
+    missing = [m for m, _ in MODELS.values() if not (source_dir / (m.replace(".", "/") + ".py")).is_file()]
+    if missing:
+        raise BuildError(f"FMU sources incomplete in {source_dir}: missing {', '.join(missing)}")
+    try:
+        import pythonfmu  # noqa: F401
+    except ImportError:
+        raise BuildError("pythonfmu is not installed: pip install pythonfmu") from None
+
+
+def _build_one(model, module, source_dir, files, key, out_dir):
+    with tempfile.TemporaryDirectory(prefix="flexcosim_build_") as tmp:
+        tmp = Path(tmp)
+        package = tmp / f"fc_{key}"
+        for rel in files:
+            (package / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source_dir / rel, package / rel)
+        script = tmp / f"{model}_{key}.py"
+        script.write_text(_ENTRY_SCRIPT.format(model=model, key=key, module=module))
+        dest = tmp / "out"
+        command = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(dest),
+                   "--handle-state", "--serialize-state", str(package)]
+        done = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
+        built = dest / f"{model}.fmu"
+        if done.returncode != 0 or not built.is_file():
+            raise BuildError(f"pythonfmu failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        target = out_dir / f"{model}.fmu"
+        shutil.move(str(built), str(target.with_suffix(".fmu.part")))
+        target.with_suffix(".fmu.part").replace(target)
+    return target
+
+
+def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
+    """Build every FMU of :data:`MODELS` into ``out_dir`` where its sources changed.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Folder for ``<Model>.fmu``; created if missing.
+    source_dir : path-like, optional
+        An ``fmus`` source tree; default: the installed one.
+    force : bool
+        Rebuild even when the FMU is up to date.
+    log : callable, optional
+        Called with one line of progress per FMU.
+
+    Returns
+    -------
+    dict
+        Model name -> path of its FMU.
+    """
+    source_dir = Path(source_dir).resolve() if source_dir else default_sources()
+    out_dir = Path(out_dir)
+    _check_sources(source_dir)
+    paths = {}
+    for model, (module, _) in MODELS.items():
+        files = bundle_files(source_dir, module)
+        key = digest(source_dir, model, files)
+        target = out_dir / f"{model}.fmu"
+        if not force and built_digest(target) == key:
+            status = "up to date"
+        else:
+            _build_one(model, module, source_dir, files, key, out_dir)
+            status = "built"
+        paths[model] = target
+        if log:
+            log(f"{model:15s} {status:10s} {target}")
+    return paths

@@ -1,0 +1,153 @@
+"""One FMU instance driven through fmpy at the FMU2Slave level, by variable name."""
+import difflib
+import shutil
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.simulation import instantiate_fmu
+
+from .errors import FlexcosimError
+
+
+class FmuError(FlexcosimError):
+    """An FMU file, variable or call failed; the message names which."""
+
+
+_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+def read_description(path):
+    """The model description of an FMU file, with a clear error for a bad path or file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FmuError(f"FMU file not found: {path}")
+    try:
+        return read_model_description(str(path), validate=False)
+    except Exception as error:  # fmpy raises bare Exceptions for malformed archives
+        raise FmuError(f"{path} is not a readable FMU: {error}") from None
+
+
+def unknown_name(name, known, what):
+    """An FmuError for an unknown variable name, listing the close matches."""
+    close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    return FmuError(f"{what} has no variable {name!r}{hint}")
+
+
+class FmuInstance:
+    """A co-simulation FMU instance with named, type-checked access.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.fmu`` file.
+    instance_name : str
+        Name of this instance (appears in messages).
+    """
+
+    def __init__(self, path, instance_name):
+        self.path = Path(path)
+        self.name = instance_name
+        self.description = read_description(self.path)
+        if self.description.coSimulation is None:
+            raise FmuError(f"{self.path} does not support co-simulation")
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.messages = []
+        self._unzip = extract(str(self.path))
+        try:
+            self.slave = instantiate_fmu(self._unzip, self.description, fmi_type="CoSimulation", debug_logging=True,
+                                         logger=self._log)
+        except Exception as error:
+            shutil.rmtree(self._unzip, ignore_errors=True)
+            raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
+        self._vr = {name: v.valueReference for name, v in self.variables.items()}
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append(f"[{_STATUS[status] if status < len(_STATUS) else status}] {message.decode(errors='replace')}")
+
+    def _last_message(self):
+        return f" ({self.messages[-1]})" if self.messages else ""
+
+    def _call(self, what, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as error:
+            raise FmuError(f"{self.name}: {what} failed: {error}{self._last_message()}") from None
+
+    def names(self, causality):
+        """Names of the variables of one causality, in model-description order."""
+        return [n for n, v in self.variables.items() if v.causality == causality]
+
+    def refs(self, names):
+        """Value references for variable names; an unknown name raises with close matches."""
+        try:
+            return [self._vr[n] for n in names]
+        except KeyError as missing:
+            raise unknown_name(missing.args[0], list(self.variables), f"{self.name} ({self.path.name})") from None
+
+    def check_value(self, name, value):
+        """Raise FmuError unless ``value`` fits the declared type of variable ``name``."""
+        self.refs([name])
+        kind = self.variables[name].type
+        ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
+              "Integer": isinstance(value, int) and not isinstance(value, bool),
+              "Boolean": isinstance(value, bool), "String": isinstance(value, str)}.get(kind, False)
+        if not ok:
+            raise FmuError(f"{self.name}: {name} is {kind}, got {type(value).__name__} {value!r}")
+
+    def initialize(self, parameters=None, start_time=0.0):
+        """Set parameters (checked against the model description) and initialise."""
+        parameters = dict(parameters or {})
+        for name, value in parameters.items():
+            self.check_value(name, value)
+        self._call("setupExperiment", self.slave.setupExperiment, None, start_time)
+        self._call("enterInitializationMode", self.slave.enterInitializationMode)
+        for name, value in parameters.items():
+            setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+                      "Boolean": self.slave.setBoolean, "String": self.slave.setString}[self.variables[name].type]
+            self._call(f"setting {name}", setter, self.refs([name]), [value])
+        self._call("exitInitializationMode", self.slave.exitInitializationMode)
+        errors = [m for m in self.messages if m.startswith(("[error]", "[fatal]"))]
+        if errors:
+            raise FmuError(f"{self.name}: initialisation failed: {errors[-1]}")
+
+    def get_real(self, refs):
+        return self.slave.getReal(refs)
+
+    def set_real(self, refs, values):
+        self.slave.setReal(refs, values)
+
+    def get(self, names):
+        """Real values of named variables."""
+        return self._call("getReal", self.slave.getReal, self.refs(names))
+
+    def set(self, names, values):
+        """Set Real variables by name."""
+        self._call("setReal", self.slave.setReal, self.refs(names), list(values))
+
+    def get_string(self, name):
+        return self._call("getString", self.slave.getString, self.refs([name]))[0].decode()
+
+    def step(self, time, step_size):
+        """One ``doStep`` from ``time`` over ``step_size``."""
+        self._call(f"doStep at t = {time:.9g}", self.slave.doStep, time, step_size)
+
+    def get_state(self):
+        return self._call("getFMUstate", self.slave.getFMUState)
+
+    def set_state(self, state):
+        self._call("setFMUstate", self.slave.setFMUState, state)
+
+    def close(self):
+        """Terminate, free the instance and remove its unpacked files."""
+        try:
+            self.slave.terminate()
+            self.slave.freeInstance()
+        finally:
+            shutil.rmtree(self._unzip, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
