@@ -23,7 +23,7 @@ from .parameters import ParameterError
 
 
 class _UnitReal(Real):
-    """A Real variable that writes its ``unit`` attribute."""
+    """A Real variable that writes its ``unit``, and its start value as the shortest exact repr."""
 
     def __init__(self, name, unit, **kwargs):
         super().__init__(name, **kwargs)
@@ -31,8 +31,11 @@ class _UnitReal(Real):
 
     def to_xml(self):
         node = super().to_xml()
+        real = node.find("Real")
         if self.unit:
-            node.find("Real").set("unit", self.unit)
+            real.set("unit", self.unit)
+        if self.start is not None:
+            real.set("start", repr(float(self.start)))
         return node
 
 
@@ -155,7 +158,8 @@ class ControllerSlave(GlueSlave):
                          "Longest RK4 sub-step of observer_method 'rk4'", start=1e-3)
         for name in law.INPUTS:
             unit = "rad/s" if name.startswith("dq") else "rad"
-            self.declare(name, Fmi2Causality.input, unit, f"Measured {name} from the plant", start=0.0)
+            self.declare(name, Fmi2Causality.input, unit, f"Measured {name}, from the plant output of that name",
+                         start=0.0)
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes += ["x_c", "_P_values"]
         self._P_values = {}

@@ -130,7 +130,6 @@ def _build_one(model, module, source_dir, files, key, out_dir):
         built = dest / f"{model}.fmu"
         if done.returncode != 0 or not built.is_file():
             raise BuildError(f"pythonfmu failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
-        out_dir.mkdir(parents=True, exist_ok=True)
         target = out_dir / f"{model}.fmu"
         shutil.move(str(built), str(target.with_suffix(".fmu.part")))
         target.with_suffix(".fmu.part").replace(target)
@@ -159,6 +158,10 @@ def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
     source_dir = Path(source_dir).resolve() if source_dir else default_sources()
     out_dir = Path(out_dir)
     _check_sources(source_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BuildError(f"cannot create the output folder {out_dir}: {error.strerror}") from None
     paths = {}
     for model, (module, _) in MODELS.items():
         files = bundle_files(source_dir, module)

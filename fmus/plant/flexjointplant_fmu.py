@@ -7,6 +7,12 @@ from ..parameters import ParameterError
 from . import flexjoint
 
 _START = ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2")
+_MEANING = {
+    "q_l1": "Link 1 angle",
+    "q_l2": "Link 2 angle, relative to link 1",
+    "q_m1": "Motor 1 angle (after the gear)",
+    "q_m2": "Motor 2 angle (after the gear)",
+}
 
 
 class FlexJointPlant(GlueSlave):
@@ -27,10 +33,11 @@ class FlexJointPlant(GlueSlave):
         self.state_attributes += ["x", "h_next"]
         self._P = flexjoint.PlantParameters()
         self._v = (0.0,) * 4
-        for k, name in enumerate(flexjoint.STATE_NAMES[:4]):
-            self.declare(name, Fmi2Causality.output, "rad", f"Angle {name}", getter=lambda k=k: self.x[k])
+        for k, name in enumerate(_START[:4]):
+            self.declare(name, Fmi2Causality.output, "rad", _MEANING[name], getter=lambda k=k: self.x[k])
         for k, name in enumerate(_START[4:]):
-            self.declare(name, Fmi2Causality.output, "rad/s", f"Velocity {name}", getter=lambda k=k: self._v[k])
+            self.declare(name, Fmi2Causality.output, "rad/s", f"Rate of the {_MEANING[name[1:]][0].lower()}"
+                         f"{_MEANING[name[1:]][1:]}", getter=lambda k=k: self._v[k])
         self.declare("H", Fmi2Causality.output, "J", "Stored energy H(q, p)",
                      getter=lambda: flexjoint.hamiltonian(self._P, self.x))
         for i in (0, 1):
