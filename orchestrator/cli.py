@@ -1,6 +1,16 @@
 """The ``flexcosim`` command line: thin argparse handlers over the library."""
 import argparse
+import json
 import sys
+from pathlib import Path
+
+FMUS = "build/fmus"
+
+
+def _scenario(args):
+    from .scenario import load
+
+    return load(args.scenario, args.set)
 
 
 def _build(args):
@@ -24,17 +34,83 @@ def _list(args):
                   f"{row['description']}")
 
 
+def _run(args):
+    from .runs import run
+
+    scenario = _scenario(args)
+    res, m = run(scenario, args.out, args.fmus)
+    print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
+          f"{Path(args.out) / (res.name + '.csv')}")
+    for key, value in m.items():
+        print(f"  {key:22s} {value}")
+    return 1 if res.diverged else 0
+
+
+def _sweep(args):
+    from .runs import sweep
+
+    summary = sweep(_scenario(args), args.out, args.fmus, args.jobs)
+    print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
+
+
+def _analyze(args):
+    from .analysis import analyze
+
+    result = analyze(_scenario(args))
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    print(f"{result['model']}: observer_method={result['observer_method']}, algorithm={result['algorithm']}, "
+          f"delay_steps={result['delay_steps']}, controller step {result['controller_step']:g} s")
+    for name, c in result["conditions"].items():
+        print(f"  {'holds ' if c['holds'] else 'FAILS '} {name}  (margin {c['margin']:.6g})")
+    print(f"  continuous-time loop Hurwitz: {result['hurwitz']}"
+          + (f" (decoupled, excluded: {', '.join(result['decoupled_states'])})" if result["decoupled_states"] else ""))
+    slowest = max(result["eigenvalues"], key=lambda e: e[0])
+    print(f"  slowest eigenvalue {slowest[0]:.6g} {slowest[1]:+.6g}j")
+    print(f"  sampled-data spectral radius {result['spectral_radius']:.9f}")
+    limit = result["max_stable_step"]
+    print(f"  max_stable_step {'> %g s (whole scan)' % result['scanned_steps'][1] if limit is None else '%.6g s' % limit}")
+
+
+def _paper(args):
+    from .paper import paper
+
+    report = paper(args.out, args.fmus, args.jobs, args.scenarios)
+    print(f"report: {report}")
+
+
 def make_parser():
-    parser = argparse.ArgumentParser(prog="flexcosim", description=__doc__)
+    parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
+                                     "and its saturated PBCs as FMI 2.0 FMUs.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("build", help="build the four FMUs (only those whose sources changed)")
-    p.add_argument("--out", default="build/fmus", help="output folder (default: build/fmus)")
+
+    def command(name, handler, help, scenario=False, out=None):
+        p = sub.add_parser(name, help=help)
+        if scenario:
+            p.add_argument("scenario", help="scenario TOML file")
+            p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                           help="override a dotted key with a TOML value (a bare word is a string)")
+        if out:
+            p.add_argument("--out", default=out, help=f"output folder (default: {out})")
+        if name != "build":
+            p.add_argument("--fmus", default=FMUS, help=f"FMU folder, built if needed (default: {FMUS})")
+        p.set_defaults(handler=handler)
+        return p
+
+    p = command("build", _build, "build the four FMUs (only those whose sources changed)", out=FMUS)
     p.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    p.set_defaults(handler=_build)
-    p = sub.add_parser("list", help="every FMU with every variable (causality, unit, start, description)")
-    p.add_argument("--fmus", default="build/fmus", help="FMU folder, built if needed (default: build/fmus)")
+    p = command("list", _list, "every FMU with every variable (causality, unit, start, description)")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables (as in the README)")
-    p.set_defaults(handler=_list)
+    command("run", _run, "run one scenario: CSV, figures, metrics", scenario=True, out="out")
+    p = command("sweep", _sweep, "run a scenario's [sweep]: one CSV per run, summary.csv, figures",
+                scenario=True, out="out")
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
+    p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p = command("paper", _paper, "the paper's experiments, the step study and report.md", out="out/paper")
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
+    p.add_argument("--scenarios", default=None, help="folder of the paper's scenarios (default: scenarios/)")
     return parser
 
 
@@ -43,11 +119,13 @@ def main(argv=None):
     from .errors import FlexcosimError
 
     try:
-        args.handler(args)
+        return args.handler(args) or 0
     except FlexcosimError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 2
-    return 0
+    except KeyboardInterrupt:
+        print(f"flexcosim {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ import shutil
 from pathlib import Path
 
 from fmpy import extract, read_model_description
+from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 from fmpy.simulation import instantiate_fmu
 
 from .errors import FlexcosimError
@@ -111,11 +112,31 @@ class FmuInstance:
         if errors:
             raise FmuError(f"{self.name}: initialisation failed: {errors[-1]}")
 
-    def get_real(self, refs):
-        return self.slave.getReal(refs)
+    def real_reader(self, names):
+        """A fast ``() -> list`` reading these Real variables (preallocated ctypes buffers)."""
+        refs = self.refs(names)
+        vr = (fmi2ValueReference * len(refs))(*refs)
+        value = (fmi2Real * len(refs))()
+        get, component, n = self.slave.fmi2GetReal, self.slave.component, len(refs)
 
-    def set_real(self, refs, values):
-        self.slave.setReal(refs, values)
+        def read():
+            get(component, vr, n, value)
+            return list(value)
+
+        return read
+
+    def real_writer(self, names):
+        """A fast ``(values) -> None`` setting these Real variables."""
+        refs = self.refs(names)
+        vr = (fmi2ValueReference * len(refs))(*refs)
+        value = (fmi2Real * len(refs))()
+        put, component, n = self.slave.fmi2SetReal, self.slave.component, len(refs)
+
+        def write(values):
+            value[:] = values
+            put(component, vr, n, value)
+
+        return write
 
     def get(self, names):
         """Real values of named variables."""

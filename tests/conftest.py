@@ -8,3 +8,30 @@ from orchestrator.build import build_all
 def fmu_paths(tmp_path_factory):
     """Model name -> path of a freshly built FMU."""
     return build_all(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(fmu_paths):
+    """The folder of the session's FMUs."""
+    return next(iter(fmu_paths.values())).parent
+
+
+@pytest.fixture(scope="session")
+def cosim(fmu_dir):
+    """Run a scenario dict through the master: ``cosim(raw) -> Results``."""
+    from orchestrator import master
+    from orchestrator.scenario import validate
+    from orchestrator.system import open_system
+
+    def run(raw):
+        scenario = validate(raw, "test.toml")
+        with open_system(scenario, fmu_dir) as system:
+            return master.run(system, scenario)
+
+    return run
+
+
+def scenario(controller="SatPbc", h_c=0.001, h_p=0.001, stop=1.0, params=None, **master):
+    """A raw scenario dict for the tests."""
+    return {"name": "t", "stop_time": stop, "plant": {"fmu": "FlexJointPlant", "step": h_p},
+            "controller": {"fmu": controller, "step": h_c, "parameters": dict(params or {})}, "master": master}

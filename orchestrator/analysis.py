@@ -1,0 +1,211 @@
+"""Linear sampled-data analysis of a scenario's loop at the set point.
+
+1. Linearise at the equilibrium, from the FMU equations: the plant
+   dx/dt = A_p x + B_p u, y = C_p x, and the controller
+   dx_c/dt = A_c x_c + B_c y, u = C_c x_c + D_c y (central differences).
+2. Plant with zero-order hold over h: expm([[A_p, B_p], [0, 0]] h) gives
+   Phi_p and Gamma_p. (The plant FMU integrates to 1e-10, so it is exact here.)
+3. Controller as its FMU discretises itself: ``euler`` gives
+   A_d = I + h A_c, B_d = h B_c; ``rk4`` gives the exact map of n RK4 sub-steps
+   of length h/n <= max_step, A_d = R^n, B_d = (I + R + ... + R^{n-1}) S.
+4. One sample of the loop, as the master runs it (see :mod:`orchestrator.master`):
+   u_k = C_c x_c + D_c y_c with y_c = y_k (gauss-seidel) or y_{k-1} (jacobi,
+   an extra state), applied after ``delay_steps`` samples (extra states).
+5. Stable when the spectral radius is below 1. It is scanned on a log grid of
+   h (it need not be monotonic in h) and the first crossing is bisected.
+
+Controller states that nothing drives and that drive nothing (x_cl when
+alpha_l = 0) have an eigenvalue at exactly 0 (1 after sampling) for every h;
+they are reported as ``decoupled_states`` and left out of the verdicts.
+"""
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from fmus.plant import flexjoint
+
+from . import linearization
+from .models import LAWS
+from .reference import measurements
+from .scenario import ScenarioError
+
+SCAN = (1e-4, 2.0, 400)  # smallest, largest controller step [s], grid points
+_PLANT_EXTRA = ("_0", "rtol", "atol")
+_OBSERVER = ("observer_method", "max_step")
+
+
+def _split(parameters, fields, skip):
+    return {k: v for k, v in parameters.items() if k in fields and not any(s in k for s in skip)}
+
+
+def loop_parameters(scenario):
+    """``(law, law_P, plant_P, observer_method, max_step)`` from a scenario with flexcosim models."""
+    model = scenario.controller.fmu
+    if model not in LAWS or scenario.plant.fmu != "FlexJointPlant":
+        raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (FlexJointPlant and "
+                             f"one of {', '.join(LAWS)}), got {scenario.plant.fmu!r} and {model!r}"])
+    law = LAWS[model]
+    fields = {f for f in law.Parameters.__dataclass_fields__}
+    c_params = scenario.controller.parameters
+    law_P = law.Parameters(**{k: float(v) for k, v in c_params.items() if k in fields})
+    plant_fields = set(flexjoint.PlantParameters.__dataclass_fields__)
+    plant_P = flexjoint.PlantParameters(**{k: float(v) for k, v in scenario.plant.parameters.items()
+                                           if k in plant_fields})
+    method = c_params.get("observer_method", "rk4")
+    max_step = float(c_params.get("max_step", 1e-3))
+    return law, law_P, plant_P, method, max_step
+
+
+def linear_models(law, law_P, plant_P):
+    """Plant ``(A_p, B_p, C_p)`` and controller ``(A_c, B_c, C_c, D_c)`` at the equilibrium."""
+    z = linearization.equilibrium(law, law_P)
+    x_eq, xc_eq = z[:8], z[8:]
+
+    def plant_f(v):
+        x, u = list(v[:8]), v[8:]
+        return flexjoint.derivatives(plant_P, x, flexjoint.motor_torque(plant_P, *u)) + [0.0, 0.0]
+
+    J = linearization.jacobian(plant_f, np.concatenate([x_eq, [0.0, 0.0]]))
+    A_p, B_p = J[:8, :8], J[:8, 8:]
+    C_p = linearization.jacobian(lambda x: measurements(plant_P, list(x), law) + [0.0] * (8 - len(law.INPUTS)),
+                                 x_eq)[: len(law.INPUTS)]
+    y_eq = measurements(plant_P, list(x_eq), law)
+    n_c, n_y = len(law.STATES), len(law.INPUTS)
+
+    def ctrl_f(v):
+        x_c, y = list(v[:n_c]), list(v[n_c:])
+        return law.state_derivative(law_P, x_c, y) + list(law.control(law_P, x_c, y))
+
+    Jc = linearization.jacobian(lambda v: ctrl_f(v) + [0.0] * (n_c + n_y - n_c - 2),
+                                np.concatenate([xc_eq, y_eq]))[: n_c + 2]
+    return (A_p, B_p, C_p), (Jc[:n_c, :n_c], Jc[:n_c, n_c:], Jc[n_c:, :n_c], Jc[n_c:, n_c:])
+
+
+def decoupled(controller):
+    """Indices of controller states with zero rows in A_c and B_c and zero columns in A_c and C_c."""
+    A_c, B_c, C_c, _ = controller
+    A_off = A_c - np.diag(np.diag(A_c))
+    return [i for i in range(A_c.shape[0])
+            if not (A_c[i].any() or B_c[i].any() or A_off[:, i].any() or C_c[:, i].any())]
+
+
+def reduce(controller, drop):
+    """The controller without the states ``drop``."""
+    A_c, B_c, C_c, D_c = controller
+    keep = [i for i in range(A_c.shape[0]) if i not in drop]
+    return A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c
+
+
+def continuous_loop(plant, controller):
+    """The continuous-time closed-loop matrix of plant and controller."""
+    (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
+    return np.block([[A_p + B_p @ D_c @ C_p, B_p @ C_c], [B_c @ C_p, A_c]])
+
+
+def zoh(A, B, h):
+    """``(Phi, Gamma)``: exact discretisation of dx/dt = A x + B u with u held over h."""
+    n, m = B.shape
+    E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
+    return E[:n, :n], E[:n, n:]
+
+
+def controller_map(A_c, B_c, h, method, max_step):
+    """``(A_d, B_d)`` of one controller step of length h, as the FMU computes it."""
+    n = A_c.shape[0]
+    I = np.eye(n)
+    if method == "euler":
+        return I + h * A_c, h * B_c
+    steps = max(1, math.ceil(h / max_step - 1e-9))
+    Z = A_c * (h / steps)
+    R = I + Z @ (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2)  # RK4 on a linear system: Taylor to 4th order
+    S = (h / steps) * (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2) @ B_c
+    A_d, B_d = I, np.zeros_like(B_c)
+    for _ in range(steps):
+        A_d, B_d = R @ A_d, R @ B_d + S
+    return A_d, B_d
+
+
+def sampled_loop(plant, controller, h, method, max_step, algorithm="gauss-seidel", delay=0):
+    """The matrix of one controller sample of the whole loop, state (x_p, x_c[, y_held][, u_1..u_d])."""
+    (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
+    Phi, Gam = zoh(A_p, B_p, h)
+    A_d, B_d = controller_map(A_c, B_c, h, method, max_step)
+    n_p, n_c, n_y, n_u = A_p.shape[0], A_c.shape[0], C_p.shape[0], B_p.shape[1]
+    n_w = n_y if algorithm == "jacobi" else 0
+    n = n_p + n_c + n_w + delay * n_u
+    P, X, W = slice(0, n_p), slice(n_p, n_p + n_c), slice(n_p + n_c, n_p + n_c + n_w)
+    U = [slice(n_p + n_c + n_w + i * n_u, n_p + n_c + n_w + (i + 1) * n_u) for i in range(delay)]
+    # u_k as a row block over the state: C_c x_c + D_c (y_k or y_held)
+    u_k = np.zeros((n_u, n))
+    u_k[:, X] = C_c
+    if n_w:
+        u_k[:, W] = D_c
+    else:
+        u_k[:, P] = D_c @ C_p
+    applied = np.zeros((n_u, n))
+    if delay:
+        applied[:, U[-1]] = np.eye(n_u)
+    else:
+        applied = u_k
+    M = np.zeros((n, n))
+    M[P] = Gam @ applied
+    M[P, P] += Phi
+    M[X, X] = A_d
+    M[X, P] = B_d @ C_p
+    if n_w:
+        M[W, P] = C_p
+    for i, block in enumerate(U):
+        M[block] = u_k if i == 0 else np.eye(n_u, n, U[i - 1].start)
+    return M
+
+
+def spectral_radius(matrix):
+    return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if matrix.size else 0.0
+
+
+def max_stable_step(radius_of, scan=SCAN, rtol=1e-6):
+    """Largest h below which ``radius_of(h) < 1``: log-grid scan, then bisection of the first crossing.
+
+    Returns None when the loop is stable over the whole scanned range, and 0.0
+    when it is unstable already at the smallest step.
+    """
+    grid = np.geomspace(*scan)
+    stable = [radius_of(h) < 1.0 for h in grid]
+    if all(stable):
+        return None
+    first = stable.index(False)
+    if first == 0:
+        return 0.0
+    lo, hi = grid[first - 1], grid[first]
+    while hi - lo > rtol * lo:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if radius_of(mid) < 1.0 else (lo, mid)
+    return float(lo)
+
+
+def analyze(scenario):
+    """The JSON-ready analysis of a scenario: conditions, eigenvalues, sampled-data stability."""
+    law, law_P, plant_P, method, max_step = loop_parameters(scenario)
+    plant, controller = linear_models(law, law_P, plant_P)
+    drop = decoupled(controller)
+    reduced = reduce(controller, drop)
+    eig = np.linalg.eigvals(continuous_loop(plant, controller))
+    eig_coupled = np.linalg.eigvals(continuous_loop(plant, reduced))
+    algorithm, delay, h = scenario.algorithm, scenario.delay_steps, scenario.controller.step
+
+    def radius_of(step):
+        return spectral_radius(sampled_loop(plant, reduced, step, method, max_step, algorithm, delay))
+
+    conditions = {name: dict(margin=float(m), holds=bool(m > 0))
+                  for name, m in law.gain_conditions(law_P, plant_P).items()}
+    order = np.lexsort((eig.imag, eig.real))
+    return dict(
+        model=scenario.controller.fmu, conditions=conditions,
+        eigenvalues=[[float(e.real), float(e.imag)] for e in eig[order]],
+        hurwitz=bool(np.all(eig_coupled.real < 0)),
+        decoupled_states=[law.STATES[i] for i in drop],
+        controller_step=h, observer_method=method, max_step=max_step, algorithm=algorithm, delay_steps=delay,
+        spectral_radius=radius_of(h), max_stable_step=max_stable_step(radius_of),
+        scanned_steps=[SCAN[0], SCAN[1]],
+    )

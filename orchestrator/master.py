@@ -1,0 +1,158 @@
+"""The multi-rate co-simulation master: time grid, sampling, hold, delay, divergence.
+
+With plant step h_p and controller step h_c = N h_p, controller samples are
+at t_k = t0 + k h_c and plant steps at t_j = t0 + j h_p (computed from the
+integer index, so no time drifts). At each sample t_k:
+
+``gauss-seidel`` (ideal sampler, zero-order hold, no computation delay)
+    1. read y(t_k) from the plant and set it on the controller;
+    2. read u_k = g(y(t_k), x_c(t_k)) (direct feedthrough);
+    3. apply the command of step 5 to the plant for N plant steps;
+    4. advance the controller by h_c with y(t_k) held.
+``jacobi`` (as libcosim's fixed-step algorithm)
+    every FMU reads what the others had before the common step: u_k is read
+    *before* y(t_k) is set, so u_k = g(y(t_{k-1}), x_c(t_k)), one sample of
+    lag on the feedthrough path; then y(t_k) is set and both step.
+``delay_steps = d``
+    5. the command applied over [t_k, t_{k+1}) is u_{k-d}; before t_d it is u_0.
+
+If ``stop_time`` is not a whole number of controller steps, the last
+controller step is shortened to end exactly at ``stop_time``. Before the
+first sample the master sets the controller inputs from the plant's initial
+outputs, and the plant inputs from the controller's resulting outputs.
+
+Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
+for any angle) is checked at every recorded row and every sample. It stops
+the run, which is marked diverged at that time; rows up to it are kept.
+"""
+import collections
+import math
+import time as clock
+
+import numpy as np
+import pandas as pd
+
+from .instance import FmuError
+from .results import Results
+
+ANGLES = ("q_l1", "q_l2", "q_m1", "q_m2")
+
+
+def _angle_columns(plant_outputs):
+    return [i for i, name in enumerate(plant_outputs) if name in ANGLES]
+
+
+def run(system, scenario, progress=None):
+    """Run the co-simulation of an opened :class:`~orchestrator.system.System`.
+
+    Parameters
+    ----------
+    system : System
+        Initialised plant and controller.
+    scenario : Scenario
+        Steps, algorithm, delay, stop time, output interval.
+    progress : callable, optional
+        Called with the fraction done, about a hundred times.
+
+    Returns
+    -------
+    Results
+    """
+    plant, controller = system.plant, system.controller
+    p_out, c_out = plant.names("output"), controller.names("output")
+    to_ctrl = [(s, d) for sr, s, dr, d in system.links if sr == "plant"]
+    to_plant = [(s, d) for sr, s, dr, d in system.links if sr == "controller"]
+    read_plant, read_ctrl = plant.real_reader(p_out), controller.real_reader(c_out)
+    y_idx = [p_out.index(s) for s, _ in to_ctrl]
+    u_idx = [c_out.index(s) for s, _ in to_plant]
+    set_ctrl = controller.real_writer([d for _, d in to_ctrl])
+    set_plant = plant.real_writer([d for _, d in to_plant])
+    angles = _angle_columns(p_out)
+    limit = scenario.divergence_limit
+
+    h_p, N, t0 = scenario.plant.step, scenario.ratio, scenario.start_time
+    n_plant = scenario.plant_steps
+    M = int(round((scenario.output_interval or h_p) / h_p))
+    jacobi = scenario.algorithm == "jacobi"
+    rows = np.full((n_plant // M + 1, 1 + len(p_out) + len(c_out)), np.nan)
+    n_rows = 0
+    history = collections.deque()
+    diverged_at, reason = None, ""
+
+    def check(y):
+        for i, v in enumerate(y):
+            if not math.isfinite(v):
+                return f"plant.{p_out[i]} = {v}"
+        for i in angles:
+            if abs(y[i]) > limit:
+                return f"|plant.{p_out[i]}| = {abs(y[i]):.6g} rad > {limit:g} rad"
+        return ""
+
+    y = read_plant()
+    set_ctrl([y[i] for i in y_idx])  # initial propagation, plant -> controller -> plant
+    c = read_ctrl()
+    set_plant([c[i] for i in u_idx])
+    started = clock.perf_counter()
+    j = 0  # plant step index: t_j = t0 + j h_p
+    try:
+        for k in range(n_plant + 1):
+            t_k = t0 + j * h_p
+            y = read_plant()
+            if jacobi:  # the controller's output before it sees y(t_k)
+                c = read_ctrl()
+                set_ctrl([y[i] for i in y_idx])
+            else:
+                set_ctrl([y[i] for i in y_idx])
+                c = read_ctrl()
+            u = [c[i] for i in u_idx]
+            if k == 0:
+                u_first = u
+            history.append(u)
+            applied = history.popleft() if len(history) > scenario.delay_steps else u_first
+            set_plant(applied)
+            y = read_plant()  # the plant's feedthrough outputs (tau) now reflect the applied command
+            for pos, i in enumerate(u_idx):
+                c[i] = applied[pos]
+            n = min(N, n_plant - j)
+            for step in range(max(n, 1)):
+                if step:
+                    y = read_plant()
+                t = t0 + (j + step) * h_p
+                if (j + step) % M == 0:
+                    rows[n_rows] = [t, *y, *c]
+                    n_rows += 1
+                reason = check(y)
+                if reason:
+                    diverged_at = t
+                    break
+                if n:
+                    plant.slave.doStep(t, h_p)
+            if reason or not n:
+                break
+            controller.slave.doStep(t_k, n * h_p)
+            j += n
+            if progress and k % max(1, n_plant // N // 100) == 0:
+                progress(j / n_plant)
+    except Exception as error:  # fmpy raises FMICallException when a doStep fails
+        diverged_at = t0 + j * h_p
+        reason = f"doStep failed ({error}){_last(plant, controller)}"
+    wall = clock.perf_counter() - started
+    table = pd.DataFrame(rows[:n_rows], columns=["time"] + [f"plant.{n}" for n in p_out]
+                         + [f"controller.{n}" for n in c_out])
+    info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
+                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time,
+                q_ref=set_point(controller, scenario.controller.parameters))
+    return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+
+
+def set_point(controller, parameters):
+    """q* = (q_ref1, q_ref2) from the scenario's parameters, else the controller FMU's defaults."""
+    return [float(parameters.get(n, controller.variables[n].start)) for n in ("q_ref1", "q_ref2")]
+
+
+def _last(*instances):
+    messages = [m for inst in instances for m in inst.messages[-1:]]
+    return f": {messages[-1]}" if messages else ""
+
+
+__all__ = ["run", "FmuError"]

@@ -1,0 +1,85 @@
+"""Metrics of one run, computed from its results table.
+
+=====================  ==============================================================  =====
+metric                 definition                                                      unit
+=====================  ==============================================================  =====
+final_error_l<i>       q_l_i(T) - q*_i                                                 rad
+overshoot_l<i>         largest excursion past q*_i, in % of the step |q*_i - q_l_i(0)| %
+settling_time_l<i>     first time after which |q_l_i - q*_i| stays within 2 % of the   s
+                       step (NaN: not settled by the end of the run)
+iae_l<i>               integral of |q_l_i - q*_i| dt (trapezoidal)                     rad.s
+max_abs_i_m<i>         max |i_m_i| of the applied command                              A
+tv_i_m<i>              total variation sum |i_m_i(t_{j+1}) - i_m_i(t_j)| (chattering)  A
+h_zeta_max_increase    largest rise max_{t2 >= t1} (S(t2) - S(t1)) of S = H + H_c:     J
+                       a passivity violation caused by sampling (0 when S never rises)
+activity_ratio         tv of i_m over the second half of the run / tv over the first   1
+converging             not diverged, finite controller states, and activity_ratio <    bool
+                       0.75 (or no activity left): the loop's motion is dying out
+diverged               the run stopped on a non-finite or runaway plant output         bool
+=====================  ==============================================================  =====
+
+Why ``activity_ratio``: from the paper's initial state, joint 1 needs far more
+than 20 s to reach q* (C1's slowest mode is -0.043/s), so the distance to q*
+after 20 s cannot tell a stable loop from an unstable one. The command's
+activity can: in the step study every loop that the sampled-data analysis
+calls stable has a ratio of at most 0.55, and every unstable one at least
+0.97 (the saturated command keeps chattering or oscillating).
+"""
+import math
+
+import numpy as np
+
+COMMANDS = ("controller.i_m1", "controller.i_m2")
+
+
+def _tv(frame):
+    return float(sum(np.abs(np.diff(frame[c].to_numpy())).sum() for c in COMMANDS if c in frame))
+
+
+def largest_rise(values):
+    """max over t2 >= t1 of values[t2] - values[t1] (0 for a non-increasing sequence)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return 0.0
+    return float(np.max(values - np.minimum.accumulate(values)))
+
+
+def settling_time(t, error, band):
+    """First time after which |error| stays within ``band``; NaN if the last sample is outside."""
+    outside = np.flatnonzero(np.abs(error) > band)
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(t) - 1:
+        return math.nan
+    return float(t[outside[-1] + 1])
+
+
+def compute(results, q_ref):
+    """The metrics dict of a :class:`~orchestrator.results.Results` for set point ``q_ref``."""
+    table = results.table
+    t = table["time"].to_numpy()
+    out = {}
+    for i, target in enumerate(q_ref, start=1):
+        q = table[f"plant.q_l{i}"].to_numpy()
+        error = q - target
+        step = abs(target - q[0]) or 1.0
+        direction = math.copysign(1.0, target - q[0])
+        out[f"final_error_l{i}"] = float(error[-1])
+        out[f"overshoot_l{i}"] = float(max(0.0, np.max(error * direction)) / step * 100.0)
+        out[f"settling_time_l{i}"] = settling_time(t, error, 0.02 * step)
+        out[f"iae_l{i}"] = float(np.trapezoid(np.abs(error), t)) if len(t) > 1 else 0.0
+    for i, column in enumerate(COMMANDS, start=1):
+        u = table[column].to_numpy()
+        out[f"max_abs_i_m{i}"] = float(np.max(np.abs(u)))
+        out[f"tv_i_m{i}"] = float(np.abs(np.diff(u)).sum())
+    if "controller.H_c" in table:
+        out["h_zeta_max_increase"] = largest_rise((table["plant.H"] + table["controller.H_c"]).to_numpy())
+    states = [c for c in table if c.startswith(("controller.x_c", "controller.sigma"))]
+    finite = bool(np.isfinite(table[states].to_numpy()).all()) if states else True
+    middle = 0.5 * (t[0] + t[-1])
+    second, first = _tv(table[t >= middle]), _tv(table[t <= middle])
+    out["activity_ratio"] = second / first if first > 0 else (0.0 if second == 0 else math.inf)
+    out["converging"] = bool(not results.diverged and finite and (out["activity_ratio"] < 0.75 or second < 1e-9))
+    out["diverged"] = bool(results.diverged)
+    out["diverged_at"] = results.diverged_at
+    return out

@@ -1,0 +1,66 @@
+"""PNG figures: a run's positions and control signals (as the paper's figures), sweep metrics."""
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+_Q = (("plant.q_l1", "$q_{l_1}$"), ("plant.q_l2", "$q_{l_2}$"), ("plant.q_m1", "$q_{m_1}$"),
+      ("plant.q_m2", "$q_{m_2}$"))
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def positions(results, path, q_ref=None):
+    """Link and motor angles against time, with the set point dashed."""
+    table = results.table
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for column, label in _Q:
+        ax.plot(table["time"], table[column], label=label, lw=1.2, ls="-" if "_l" in column else "--")
+    for value in q_ref or ():
+        ax.axhline(value, color="k", lw=0.6, ls=":")
+    ax.set(xlabel="time [s]", ylabel="angle [rad]", title=f"Positions: {results.name}")
+    if results.diverged:
+        ax.set_title(f"Positions: {results.name} (diverged at {results.diverged_at:.3g} s)", color="C3")
+    ax.legend(ncol=4, fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def control(results, path, bounds=None):
+    """Motor current commands against time, with the saturation bounds dotted."""
+    table = results.table
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i in (1, 2):
+        ax.step(table["time"], table[f"controller.i_m{i}"], where="post", lw=1.0, label=f"$u_{i}$ ($i_{{m_{i}}}$)")
+    for b in bounds or ():
+        ax.axhline(b, color="k", lw=0.6, ls=":")
+        ax.axhline(-b, color="k", lw=0.6, ls=":")
+    ax.set(xlabel="time [s]", ylabel="current [A]", title=f"Control signals: {results.name}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def sweep_metrics(summary, x, metrics, path, group=None):
+    """Each metric against the swept value ``x`` (log axis), one line per value of ``group``."""
+    fig, axes = plt.subplots(len(metrics), 1, figsize=(6.4, 2.2 * len(metrics)), sharex=True, squeeze=False)
+    groups = summary.groupby(group) if group else [("", summary)]
+    for ax, metric in zip(axes[:, 0], metrics):
+        for label, part in groups:
+            part = part.sort_values(x)
+            ax.plot(part[x], part[metric], "o-", ms=3, label=str(label if not isinstance(label, tuple)
+                                                                else ", ".join(map(str, label))))
+        ax.set_ylabel(metric, fontsize=8)
+        ax.set_xscale("log")
+        values = summary[metric].abs()
+        if values.max() > 1e3 * max(values[values > 0].min(), 1e-12):  # blow-ups would flatten the rest
+            ax.set_yscale("symlog", linthresh=1e-3)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel(x)
+    return _save(fig, path)

@@ -1,0 +1,108 @@
+"""One scenario run end to end, and sweeps of runs: CSV, metrics, plots, resume, parallel workers."""
+import concurrent.futures
+import hashlib
+import json
+import multiprocessing
+from pathlib import Path
+
+import pandas as pd
+
+from . import master, metrics, plots, results
+from .build import built_digest
+from .models import LAWS
+from .scenario import expand, validate
+from .system import fmu_files, open_system
+
+
+def spec_hash(scenario, fmu_dir):
+    """Hash of everything that determines a run's table: its raw scenario and the FMUs' build digests."""
+    digests = [built_digest(scenario.fmu_path(role, fmu_dir)) or "" for role in ("plant", "controller")]
+    text = json.dumps([scenario.raw, digests], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def saturation_bounds(scenario):
+    """|u_i| bounds of a saturated flexcosim controller, for the plots (None otherwise)."""
+    law = LAWS.get(scenario.controller.fmu)
+    if law is None or not hasattr(law, "bounds"):
+        return None
+    fields = law.Parameters.__dataclass_fields__
+    return law.bounds(law.Parameters(**{k: float(v) for k, v in scenario.controller.parameters.items()
+                                        if k in fields}))
+
+
+def run(scenario, out_dir, fmu_dir="build/fmus", figures=True, progress=None):
+    """Run one scenario; write ``<name>.csv``, ``<name>.json`` and its figures; return (Results, metrics)."""
+    with open_system(scenario, fmu_dir) as system:
+        res = master.run(system, scenario, progress)
+    res.info["metrics"] = metrics.compute(res, res.info["q_ref"])
+    res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
+    out_dir = results.ensure_folder(out_dir)
+    if figures:
+        plots.positions(res, out_dir / f"{res.name}_positions.png", res.info["q_ref"])
+        plots.control(res, out_dir / f"{res.name}_control.png", saturation_bounds(scenario))
+    results.write(res, out_dir)
+    return res, res.info["metrics"]
+
+
+def _worker(raw, source, out_dir, fmu_dir):
+    scenario = validate(raw, source)
+    res, m = run(scenario, out_dir, fmu_dir, figures=False)
+    return scenario.name, res.status, m
+
+
+def _finished(scenario, out_dir, fmu_dir):
+    """``(status, metrics)`` of a finished run of this exact scenario and FMUs, metrics recomputed."""
+    meta = Path(out_dir) / f"{scenario.name}.json"
+    try:
+        if json.loads(meta.read_text()).get("spec_hash") != spec_hash(scenario, fmu_dir):
+            return None
+        res = results.read(meta.with_suffix(".csv"))
+    except (OSError, ValueError, KeyError):
+        return None
+    return res.status, metrics.compute(res, res.info["q_ref"])
+
+
+def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print):
+    """Run every point of a scenario's sweep (in parallel), skipping finished ones; write summary.csv."""
+    from tqdm import tqdm
+
+    out_dir = results.ensure_folder(out_dir)
+    points = expand(scenario)
+    for _, point in points:
+        fmu_files(point, fmu_dir)  # build once, before the workers start
+    done, pending = {}, []
+    for values, point in points:
+        finished = _finished(point, out_dir, fmu_dir)
+        if finished:
+            done[point.name] = finished
+        else:
+            pending.append(point)
+    log(f"{scenario.name}: {len(points)} runs, {len(done)} already finished, {len(pending)} to run")
+    if pending:
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=context) as pool:
+            futures = [pool.submit(_worker, p.raw, p.source, str(out_dir), str(fmu_dir)) for p in pending]
+            for future in tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc=scenario.name,
+                               unit="run"):
+                name, status, m = future.result()
+                done[name] = (status, m)
+    rows = []
+    for values, point in points:
+        status, m = done[point.name]
+        rows.append(dict(run=point.name, **values, status=status, **m))
+    summary = pd.DataFrame(rows)
+    results._atomic_write(out_dir / "summary.csv", lambda h: summary.to_csv(h, index=False))
+    _sweep_figures(scenario, summary, out_dir)
+    return summary
+
+
+def _sweep_figures(scenario, summary, out_dir):
+    keys = [k for k, _ in scenario.sweep]
+    numeric = [k for k in keys if pd.api.types.is_numeric_dtype(summary[k])]
+    if not numeric:
+        return
+    x, others = numeric[0], [k for k in keys if k != numeric[0]]
+    shown = [m for m in ("final_error_l1", "final_error_l2", "iae_l1", "tv_i_m1", "h_zeta_max_increase",
+                         "activity_ratio") if m in summary]
+    plots.sweep_metrics(summary, x, shown, out_dir / f"{scenario.name}_metrics.png", group=others or None)

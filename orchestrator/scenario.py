@@ -1,0 +1,315 @@
+"""Scenario files: TOML in, a validated frozen :class:`Scenario` out.
+
+Schema (every key is checked; unknown keys are errors)::
+
+    name = "paper_c1"              # required; also the name of the CSV
+    stop_time = 20.0               # required, > 0 [s]
+    start_time = 0.0               # optional [s]
+    output_interval = 0.001        # optional [s], a multiple of plant.step (default: plant.step)
+                                   # stop_time must be a whole number of plant steps; when it is not
+                                   # one of controller steps, the last controller step is shorter
+    description = "..."            # optional
+
+    [plant]                        # and [controller], both required
+    fmu = "FlexJointPlant"         # a model of `flexcosim build`, or a path to a .fmu file
+                                   # (relative to the scenario file)
+    step = 0.001                   # communication step [s], > 0
+    [plant.parameters]             # optional: FMU parameter values, checked against the FMU
+    i_max1 = 1.2
+
+    [master]                       # optional
+    algorithm = "gauss-seidel"     # or "jacobi"
+    delay_steps = 0                # integer >= 0, in controller samples
+    divergence_limit = 100.0       # |q| beyond this [rad] stops the run as diverged
+
+    [[connections]]                # optional; default: connect outputs to inputs by name
+    from = "plant.q_l1"
+    to = "controller.q_l1"
+
+    [sweep]                        # optional: lists over dotted keys, run as their product
+    "controller.step" = [0.001, 0.01]
+    "controller.parameters.observer_method" = ["euler", "rk4"]
+
+Errors are collected, not raised one by one: :class:`ScenarioError` lists
+every problem, each naming the file and the key.
+"""
+import copy
+import dataclasses
+import difflib
+import itertools
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from .errors import FlexcosimError
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_ROLES = ("plant", "controller")
+_BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
+
+
+class ScenarioError(FlexcosimError):
+    """One or more problems in a scenario; ``problems`` lists them."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("\n  ".join(["invalid scenario:"] + self.problems))
+
+    def __reduce__(self):  # so that it survives the trip back from a sweep worker
+        return type(self), (self.problems,)
+
+
+@dataclasses.dataclass(frozen=True)
+class Component:
+    """One FMU of the system: which FMU, its communication step and its parameters."""
+
+    fmu: str
+    step: float
+    parameters: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A validated scenario; ``source`` is the file it came from (for messages and paths)."""
+
+    name: str
+    stop_time: float
+    plant: Component
+    controller: Component
+    algorithm: str = "gauss-seidel"
+    delay_steps: int = 0
+    divergence_limit: float = 100.0
+    start_time: float = 0.0
+    output_interval: float | None = None
+    description: str = ""
+    connections: tuple = ()
+    sweep: tuple = ()  # ((dotted key, (values...)), ...)
+    source: str = "<scenario>"
+    raw: Any = dataclasses.field(default=None, repr=False, compare=False)
+
+    @property
+    def ratio(self):
+        """N = controller.step / plant.step (validated to be an integer)."""
+        return int(round(self.controller.step / self.plant.step))
+
+    @property
+    def plant_steps(self):
+        """Number of plant steps from start_time to stop_time (validated to be whole)."""
+        return int(round(self.stop_time / self.plant.step))
+
+    def fmu_path(self, role, fmu_dir):
+        """The .fmu file of ``role``: a path (relative to the scenario file) or a built model."""
+        value = getattr(self, role).fmu
+        if value.endswith(".fmu"):
+            path = Path(value)
+            return path if path.is_absolute() else Path(self.source).parent / path
+        return Path(fmu_dir) / f"{value}.fmu"
+
+
+def _whole(ratio):
+    """True when ``ratio`` is an integer >= 1 up to rounding."""
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+class _Checker:
+    """Collects problems while reading a raw scenario dict."""
+
+    def __init__(self, source):
+        self.source = source
+        self.problems = []
+
+    def problem(self, key, message):
+        self.problems.append(f"{self.source}: {key}: {message}")
+
+    def table(self, data, key, allowed, required=()):
+        if not isinstance(data, dict):
+            self.problem(key, f"must be a table, got {type(data).__name__}")
+            return {}
+        for name in data:
+            if name not in allowed:
+                close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
+                self.problem(f"{key}.{name}" if key else name, f"unknown key{hint}")
+        for name in required:
+            if name not in data:
+                self.problem(f"{key}.{name}" if key else name, "is required")
+        return data
+
+    def number(self, data, key, dotted, positive=False, default=None):
+        if key not in data:
+            return default
+        value = data[key]
+        if not _is_number(value) or not math.isfinite(value):
+            self.problem(dotted, f"must be a finite number, got {value!r}")
+            return default
+        if positive and value <= 0:
+            self.problem(dotted, f"must be > 0, got {value!r}")
+            return default
+        return float(value)
+
+    def string(self, data, key, dotted, default=None):
+        if key not in data:
+            return default
+        if not isinstance(data[key], str) or not data[key]:
+            self.problem(dotted, f"must be a non-empty string, got {data[key]!r}")
+            return default
+        return data[key]
+
+
+def _component(check, data, role):
+    data = check.table(data, role, ("fmu", "step", "parameters"), required=("fmu", "step"))
+    fmu = check.string(data, "fmu", f"{role}.fmu", default="")
+    step = check.number(data, "step", f"{role}.step", positive=True)
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        check.problem(f"{role}.parameters", "must be a table")
+        parameters = {}
+    for name, value in parameters.items():
+        if isinstance(value, (dict, list)) or (isinstance(value, float) and not math.isfinite(value)):
+            check.problem(f"{role}.parameters.{name}", f"must be a number, string or boolean, got {value!r}")
+    return Component(fmu=fmu, step=step, parameters=dict(parameters))
+
+
+def _connections(check, data):
+    if not isinstance(data, list):
+        check.problem("connections", "must be an array of tables [[connections]]")
+        return ()
+    out = []
+    for i, item in enumerate(data):
+        key = f"connections[{i}]"
+        item = check.table(item, key, ("from", "to"), required=("from", "to"))
+        ends = []
+        for end in ("from", "to"):
+            value = item.get(end, "")
+            if not (isinstance(value, str) and value.partition(".")[0] in _ROLES and value.partition(".")[2]):
+                check.problem(f"{key}.{end}", f"must be 'plant.<variable>' or 'controller.<variable>', got {value!r}")
+            ends.append(value)
+        out.append(tuple(ends))
+    return tuple(out)
+
+
+def _sweep(check, data):
+    data = check.table(data, "sweep", allowed=list(data) if isinstance(data, dict) else ())
+    out = []
+    for key, values in data.items():
+        if not isinstance(values, list) or not values:
+            check.problem(f"sweep.{key}", f"must be a non-empty array, got {values!r}")
+            continue
+        if key.startswith("sweep") or key == "name":
+            check.problem(f"sweep.{key}", "cannot be swept")
+            continue
+        out.append((key, tuple(values)))
+    return tuple(out)
+
+
+def validate(raw, source="<scenario>"):
+    """Validate a raw scenario dict; raise ScenarioError listing every problem."""
+    check = _Checker(source)
+    top = ("name", "description", "stop_time", "start_time", "output_interval", "plant", "controller",
+           "master", "connections", "sweep")
+    raw = check.table(raw, "", top, required=("name", "stop_time", "plant", "controller"))
+    name = check.string(raw, "name", "name", default="scenario")
+    if name and not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+        check.problem("name", f"may hold only letters, digits, '_', '.', '-' (it names files), got {name!r}")
+    stop_time = check.number(raw, "stop_time", "stop_time", positive=True)
+    start_time = check.number(raw, "start_time", "start_time", default=0.0)
+    plant = _component(check, raw.get("plant", {}), "plant")
+    controller = _component(check, raw.get("controller", {}), "controller")
+    master = check.table(raw.get("master", {}), "master", ("algorithm", "delay_steps", "divergence_limit"))
+    algorithm = check.string(master, "algorithm", "master.algorithm", default="gauss-seidel")
+    if algorithm not in ALGORITHMS:
+        check.problem("master.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    delay = master.get("delay_steps", 0)
+    if not (isinstance(delay, int) and not isinstance(delay, bool) and delay >= 0):
+        check.problem("master.delay_steps", f"must be an integer >= 0, got {delay!r}")
+        delay = 0
+    limit = check.number(master, "divergence_limit", "master.divergence_limit", positive=True, default=100.0)
+    output_interval = check.number(raw, "output_interval", "output_interval", positive=True)
+    if plant.step and controller.step:
+        ratio = controller.step / plant.step
+        if not _whole(ratio):
+            check.problem("controller.step", f"must be an integer multiple N >= 1 of plant.step = {plant.step:g} s "
+                                             f"(got ratio {ratio:.9g})")
+        if output_interval is not None and not _whole(output_interval / plant.step):
+            check.problem("output_interval", f"must be an integer multiple of plant.step = {plant.step:g} s")
+        if stop_time and not _whole(stop_time / plant.step):
+            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s), "
+                                       f"got {stop_time:g} s")
+    connections = _connections(check, raw.get("connections", []))
+    sweep = _sweep(check, raw.get("sweep", {}))
+    if check.problems:
+        raise ScenarioError(check.problems)
+    return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
+                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit,
+                    output_interval=output_interval, description=raw.get("description", ""),
+                    connections=connections, sweep=sweep, source=str(source), raw=raw)
+
+
+def parse_assignment(text):
+    """``KEY=VALUE`` of ``--set``: VALUE is TOML, and a bare word is a string."""
+    key, sep, value = text.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key) or not value:
+        raise ScenarioError([f"--set {text!r}: expected KEY=VALUE with a dotted KEY, e.g. controller.step=0.016"])
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_WORD.fullmatch(value):
+            return key, value
+        raise ScenarioError([f"--set {text!r}: {value!r} is neither a TOML value nor a bare word"]) from None
+
+
+def apply(raw, key, value):
+    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed)."""
+    raw = copy.deepcopy(raw)
+    node = raw
+    parts = key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ScenarioError([f"{key}: {'.'.join(parts[:i + 1])} is not a table"])
+        node = child
+    node[parts[-1]] = value
+    return raw
+
+
+def load(path, overrides=()):
+    """Read, override (``--set`` strings) and validate a scenario file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError([f"{path}: no such scenario file"]) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ScenarioError([f"{path}: cannot read: {error}"]) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError([f"{path}: not valid TOML: {error}"]) from None
+    for text in overrides:
+        raw = apply(raw, *parse_assignment(text))
+    return validate(raw, path)
+
+
+def expand(scenario):
+    """The runs of a scenario's sweep: ``[(values dict, Scenario), ...]`` in product order."""
+    if not scenario.sweep:
+        return [({}, scenario)]
+    keys = [k for k, _ in scenario.sweep]
+    base = {k: v for k, v in scenario.raw.items() if k != "sweep"}
+    runs = []
+    for i, combo in enumerate(itertools.product(*(values for _, values in scenario.sweep))):
+        raw = base
+        for key, value in zip(keys, combo):
+            raw = apply(raw, key, value)
+        raw = apply(raw, "name", f"{scenario.name}-{i:03d}")
+        runs.append((dict(zip(keys, combo)), validate(raw, f"{scenario.source} [sweep run {i}]")))
+    return runs

@@ -1,0 +1,61 @@
+"""The sampling study: observed convergence of each swept run against the sampled-data prediction."""
+import pandas as pd
+
+from . import analysis
+from .scenario import expand
+
+
+def compare(study, summary):
+    """One row per run: the swept values, the predicted spectral radius and both verdicts."""
+    rows = []
+    observed = summary.set_index("run")
+    for values, point in expand(study):
+        result = analysis.analyze(point)
+        run = observed.loc[point.name]
+        rows.append(dict(run=point.name, controller=point.controller.fmu, observer_method=result["observer_method"],
+                         step=point.controller.step, spectral_radius=result["spectral_radius"],
+                         predicted_stable=result["spectral_radius"] < 1.0, converging=bool(run["converging"]),
+                         activity_ratio=run["activity_ratio"], final_error_l1=run["final_error_l1"],
+                         final_error_l2=run["final_error_l2"], max_stable_step=result["max_stable_step"]))
+    table = pd.DataFrame(rows)
+    table["agree"] = table["predicted_stable"] == table["converging"]
+    return table
+
+
+def limits(table):
+    """Per controller and observer_method: the predicted limit and where the runs stop converging.
+
+    On the swept grid, the first step predicted unstable (spectral radius >= 1)
+    must be the first step at which a run stops converging. ``max_stable_step``,
+    the first crossing of the radius over 1, may lie below the last converging
+    grid step when the radius is not monotonic (an unstable window between
+    grid points); ``window_below_grid`` flags that case for a probe run.
+    """
+    rows = []
+    for (controller, method), part in table.groupby(["controller", "observer_method"], sort=False):
+        part = part.sort_values("step")
+        failing = part[~part["converging"]]
+        unstable = part[~part["predicted_stable"]]
+        first_fail = float(failing["step"].iloc[0]) if len(failing) else None
+        first_unstable = float(unstable["step"].iloc[0]) if len(unstable) else None
+        before = part[part["step"] < first_fail] if first_fail else part
+        last_ok = float(before["step"].iloc[-1]) if len(before) else None
+        predicted = part["max_stable_step"].iloc[0]
+        rows.append(dict(controller=controller, observer_method=method, max_stable_step=predicted,
+                         last_converging_step=last_ok, first_non_converging_step=first_fail,
+                         first_predicted_unstable_step=first_unstable, agree=first_fail == first_unstable,
+                         runs_agreeing=f"{int(part['agree'].sum())}/{len(part)}",
+                         window_below_grid=bool(predicted is not None and last_ok is not None
+                                                and predicted < last_ok)))
+    return pd.DataFrame(rows)
+
+
+def probe_steps(study, bounds, factor=1.1):
+    """For each unstable window between grid points: a point of the study at factor x max_stable_step."""
+    probes = []
+    points = {(p.controller.fmu, analysis.loop_parameters(p)[3]): p for _, p in expand(study)}
+    for row in bounds[bounds["window_below_grid"]].itertuples():
+        base = points[(row.controller, row.observer_method)]
+        step = round(row.max_stable_step * factor / base.plant.step) * base.plant.step
+        probes.append((row.controller, row.observer_method, step, base))
+    return probes

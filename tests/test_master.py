@@ -1,0 +1,105 @@
+"""The master's sampled-data semantics, checked against the equations row by row."""
+import numpy as np
+import pytest
+
+from conftest import scenario
+from fmus.controller import pi_pbc, sat_pbc
+from fmus.plant.flexjoint import PlantParameters
+from orchestrator import results
+from orchestrator.reference import simulate
+
+Q = ["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]
+XC = ["controller.x_cl1", "controller.x_cl2", "controller.x_cm1", "controller.x_cm2"]
+U = ["controller.i_m1", "controller.i_m2"]
+
+
+def test_cosimulation_converges_to_the_monolithic_reference_at_first_order(cosim):
+    ref = simulate(sat_pbc, sat_pbc.Parameters(), PlantParameters(), 2.0, output_step=0.008)
+    errors = []
+    for h_c in (0.008, 0.004, 0.002):
+        raw = scenario(h_c=h_c, h_p=0.0005, stop=2.0)
+        raw["output_interval"] = 0.008
+        table = cosim(raw).table
+        errors.append(np.abs(table[Q].to_numpy() - ref[Q].to_numpy()).max())
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    print("max |q - q_ref|:", errors, "observed orders:", orders)
+    assert errors[-1] < 5e-3
+    assert np.all(np.abs(orders - 1.0) < 0.1)
+
+
+def test_gauss_seidel_samples_then_applies_without_delay(cosim):
+    P = sat_pbc.Parameters()
+    t = cosim(scenario(h_c=0.01, stop=0.5)).table
+    samples = t[np.isclose(t.time % 0.01, 0) | np.isclose(t.time % 0.01, 0.01)]
+    for _, row in samples.iloc[:30].iterrows():
+        assert list(row[U]) == pytest.approx(sat_pbc.control(P, list(row[XC]), list(row[Q])), rel=1e-13)
+
+
+def test_jacobi_reads_the_command_before_the_new_measurement(cosim):
+    """Jacobi: u_k = g(y(t_{k-1}), x_c(t_k)), one sample of lag on the feedthrough path."""
+    P = sat_pbc.Parameters()
+    t = cosim(scenario(h_c=0.001, stop=0.3, algorithm="jacobi")).table
+    for k in range(1, 200):
+        expected = sat_pbc.control(P, list(t[XC].iloc[k]), list(t[Q].iloc[k - 1]))
+        assert list(t[U].iloc[k]) == pytest.approx(expected, rel=1e-13)
+    gs = cosim(scenario(h_c=0.001, stop=0.3)).table
+    assert not np.allclose(gs[U].to_numpy(), t[U].to_numpy())
+
+
+def test_jacobi_equals_one_sample_of_delay_for_a_static_controller(cosim):
+    """For the stateless PI-PBC, the Jacobi lag is exactly delay_steps = 1 under gauss-seidel."""
+    jacobi = cosim(scenario("PiPbc", h_c=0.005, stop=2.0, algorithm="jacobi")).table
+    delayed = cosim(scenario("PiPbc", h_c=0.005, stop=2.0, delay_steps=1)).table
+    plain = cosim(scenario("PiPbc", h_c=0.005, stop=2.0)).table
+    applied = [c for c in jacobi if c.startswith("plant.")] + U  # H_c is read at different moments
+    assert np.array_equal(jacobi[applied].to_numpy(), delayed[applied].to_numpy())
+    assert not np.allclose(jacobi[Q].to_numpy(), plain[Q].to_numpy())
+
+
+def test_delay_applies_the_command_of_d_samples_earlier(cosim):
+    P = pi_pbc.Parameters()
+    d = 3
+    t = cosim(scenario("PiPbc", h_c=0.002, h_p=0.002, stop=0.4, delay_steps=d)).table
+    y_cols = Q + ["plant.dq_l1", "plant.dq_l2", "plant.dq_m1", "plant.dq_m2"]
+    u0 = pi_pbc.control(P, [], list(t[y_cols].iloc[0]))
+    for k in range(0, 150):
+        source = max(k - d, 0) if k >= d else 0
+        expected = pi_pbc.control(P, [], list(t[y_cols].iloc[source])) if k >= d else u0
+        assert list(t[U].iloc[k]) == pytest.approx(expected, rel=1e-13)
+
+
+def test_multirate_grid_has_no_drift_and_holds_the_command(cosim):
+    t = cosim(scenario(h_c=0.005, h_p=0.001, stop=1.0)).table
+    assert len(t) == 1001
+    assert np.array_equal(t.time.to_numpy(), 0.0 + np.arange(1001) * 0.001)
+    u = t[U].to_numpy()
+    blocks = u[:1000].reshape(200, 5, 2)
+    assert np.all(blocks == blocks[:, :1, :])  # constant within each controller step
+    assert np.any(blocks[1:, 0] != blocks[:-1, 0])
+
+
+def test_last_controller_step_is_shortened_to_the_stop_time(cosim):
+    t = cosim(scenario(h_c=0.3, h_p=0.001, stop=1.0)).table
+    assert t.time.iloc[-1] == pytest.approx(1.0) and len(t) == 1001
+    changes = t.time[np.r_[True, np.any(np.diff(t[U].to_numpy(), axis=0) != 0, axis=1)]]
+    assert list(np.round(changes, 9)) == [0.0, 0.3, 0.6, 0.9, 1.0]
+
+
+def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):
+    res = cosim(scenario(h_c=0.001, stop=5.0, divergence_limit=0.5))
+    assert res.diverged and "> 0.5 rad" in res.reason
+    assert res.table.time.iloc[-1] == pytest.approx(res.diverged_at)
+    angles = res.table[Q].abs()
+    assert angles.iloc[-1].max() > 0.5 >= angles.iloc[:-1].max().max()
+    assert res.status.startswith("diverged at t = ")
+    back = results.read(results.write(res, tmp_path))
+    assert back.diverged and back.diverged_at == res.diverged_at and back.reason == res.reason
+
+
+def test_csv_round_trip_preserves_the_data_exactly(cosim, tmp_path):
+    res = cosim(scenario("SatIntPbc", h_c=0.004, stop=0.5))
+    assert list(res.table.columns[:3]) == ["time", "plant.q_l1", "plant.q_l2"]
+    assert "controller.sigma2" in res.table and "controller.H_c" in res.table
+    back = results.read(results.write(res, tmp_path))
+    assert back.table.equals(res.table)
+    assert not list(tmp_path.glob("*.part"))

@@ -1,0 +1,106 @@
+"""Scenario files: the shipped ones, the strict schema, --set overrides and sweep expansion."""
+from pathlib import Path
+
+import pytest
+
+from orchestrator.scenario import ScenarioError, expand, load, parse_assignment, validate
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+BASE = {"name": "t", "stop_time": 1.0, "plant": {"fmu": "FlexJointPlant", "step": 0.001},
+        "controller": {"fmu": "SatPbc", "step": 0.002}}
+
+
+def with_(**changes):
+    raw = {k: dict(v) if isinstance(v, dict) else v for k, v in BASE.items()}
+    for dotted, value in changes.items():
+        *path, last = dotted.split("__")
+        node = raw
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return raw
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_scenarios_are_valid_and_use_the_papers_setup(path):
+    s = load(path)
+    assert s.stop_time == 20.0 and s.plant.step == 0.001 and s.controller.step == 0.001
+    params = s.controller.parameters
+    assert (params.get("q_ref1", -1.0), params.get("q_ref2", 1.0)) == (-1.0, 1.0)
+    assert not any(k.endswith("_0") for k in s.plant.parameters)  # zero initial state
+
+
+def test_step_study_sweeps_both_observers_over_the_issue_grid():
+    runs = expand(load(SCENARIOS / "step_study.toml"))
+    steps = sorted({s.controller.step for _, s in runs})
+    assert [round(h * 1000) for h in steps] == [1, 2, 5, 10, 12, 14, 16, 20, 50, 100, 200, 500, 600, 1000]
+    assert len(runs) == 14 * 2 * 2
+    assert {v["controller.parameters.observer_method"] for v, _ in runs} == {"euler", "rk4"}
+    assert len({s.name for _, s in runs}) == len(runs)
+
+
+@pytest.mark.parametrize("raw, message", [
+    (with_(stop_tme=3.0), "stop_tme: unknown key \\(did you mean 'stop_time'\\?\\)"),
+    (with_(stop_time="20"), "stop_time: must be a finite number, got '20'"),
+    (with_(stop_time=0.0), "stop_time: must be > 0"),
+    (with_(plant__step=-0.001), "plant.step: must be > 0"),
+    (with_(controller__step=0.0015), "controller.step: must be an integer multiple N >= 1 of plant.step"),
+    (with_(master__algorithm="gauss"), "master.algorithm: must be one of gauss-seidel, jacobi"),
+    (with_(master__delay_steps=-1), "master.delay_steps: must be an integer >= 0"),
+    (with_(stop_time=1.0005), "stop_time: must be a whole number of plant steps"),
+    (with_(controller__parameters=[1]), "controller.parameters: must be a table"),
+    (with_(sweep={"controller.step": 0.01}), "sweep.controller.step: must be a non-empty array"),
+])
+def test_schema_errors_name_file_and_key(raw, message):
+    with pytest.raises(ScenarioError, match=f"my.toml: {message}"):
+        validate(raw, "my.toml")
+
+
+def test_all_problems_are_reported_at_once():
+    with pytest.raises(ScenarioError) as error:
+        validate(with_(stop_time=-1.0, plant__fmu=3, master__algorithm="x"), "my.toml")
+    assert len(error.value.problems) == 3
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x\n")
+    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+        load(bad)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("controller.step=0.016", ("controller.step", 0.016)),
+    ("controller.parameters.observer_method=euler", ("controller.parameters.observer_method", "euler")),
+    ("stop_time=5", ("stop_time", 5)),
+    ('name="x y"', ("name", "x y")),
+    ("sweep.controller.step=[0.1, 0.2]", ("sweep.controller.step", [0.1, 0.2])),
+])
+def test_set_values_are_toml_and_bare_words_are_strings(text, expected):
+    assert parse_assignment(text) == expected
+
+
+@pytest.mark.parametrize("text", ["controller.step", "=3", "controller..step=1", "stop_time=[1,", "a=b c"])
+def test_malformed_set_is_an_error(text):
+    with pytest.raises(ScenarioError, match="--set"):
+        parse_assignment(text)
+
+
+def test_set_overrides_are_validated_like_the_file():
+    path = SCENARIOS / "paper_c1.toml"
+    s = load(path, ["controller.step=0.016", "controller.parameters.observer_method=euler", "stop_time=5"])
+    assert (s.controller.step, s.stop_time, s.controller.parameters["observer_method"]) == (0.016, 5.0, "euler")
+    with pytest.raises(ScenarioError, match="controller.step: must be an integer multiple"):
+        load(path, ["controller.step=0.0105"])
+
+
+def test_sweep_is_the_cartesian_product_in_order():
+    raw = with_(sweep={"controller.step": [0.001, 0.004], "master.delay_steps": [0, 1, 2]})
+    runs = expand(validate(raw, "s.toml"))
+    assert [(v["controller.step"], v["master.delay_steps"]) for v, _ in runs] == [
+        (a, b) for a in (0.001, 0.004) for b in (0, 1, 2)]
+    assert [(s.controller.step, s.delay_steps) for _, s in runs] == [
+        (v["controller.step"], v["master.delay_steps"]) for v, _ in runs]
+    assert runs[4][1].name == "t-004"
