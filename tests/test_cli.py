@@ -66,3 +66,25 @@ def test_bad_input_exits_non_zero_naming_the_problem(tmp_path, fmu_dir, args, me
 def test_missing_scenario_file(tmp_path):
     done = flexcosim("analyze", tmp_path / "nope.toml")
     assert done.returncode == 2 and "no such scenario file" in done.stderr
+
+
+@pytest.mark.parametrize("name", ["paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc"])
+def test_every_experiment_scenario_runs(tmp_path, fmu_dir, name):
+    done = flexcosim("run", ROOT / "scenarios" / f"{name}.toml", "--out", tmp_path, "--fmus", fmu_dir,
+                     "--set", "stop_time=1")
+    assert done.returncode == 0, done.stderr
+    assert f"{name}: completed" in done.stdout
+
+
+def test_paper_reproduces_the_experiments_and_the_agreement(tmp_path, fmu_dir):
+    """The headline command, in full: five experiments, the 56-run study, the probe, report.md."""
+    done = flexcosim("paper", "--out", tmp_path, "--fmus", fmu_dir, "--jobs", "2")
+    assert done.returncode == 0, done.stderr
+    report = (tmp_path / "report.md").read_text()
+    assert "on every limit and on every probe: **yes**" in report
+    assert "56 of 56 swept runs" in report
+    for name in ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc"):
+        assert (tmp_path / f"{name}_positions.png").is_file() and (tmp_path / f"{name}.csv").is_file()
+        assert f"({name}_control.png)" in report
+    assert len(list((tmp_path / "step_study").glob("step_study-*.csv"))) == 56
+    assert (tmp_path / "step_study" / "summary.csv").is_file()
