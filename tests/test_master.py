@@ -103,3 +103,28 @@ def test_csv_round_trip_preserves_the_data_exactly(cosim, tmp_path):
     back = results.read(results.write(res, tmp_path))
     assert back.table.equals(res.table)
     assert not list(tmp_path.glob("*.part"))
+
+
+def test_explicit_connections_match_the_by_name_default(cosim):
+    raw = scenario(h_c=0.002, stop=0.5)
+    by_name = cosim(raw).table
+    raw["connections"] = [{"from": f"plant.{n}", "to": f"controller.{n}"} for n in ("q_l1", "q_l2", "q_m1", "q_m2")]
+    raw["connections"] += [{"from": f"controller.i_m{i}", "to": f"plant.i_m{i}"} for i in (1, 2)]
+    assert cosim(raw).table.equals(by_name)
+    crossed = dict(raw, connections=raw["connections"][:4] + [
+        {"from": "controller.i_m1", "to": "plant.i_m2"}, {"from": "controller.i_m2", "to": "plant.i_m1"}])
+    assert not cosim(crossed).table.equals(by_name)
+
+
+@pytest.mark.parametrize("connections, message", [
+    ([{"from": "plant.q_l9", "to": "controller.q_l1"}], "plant.q_l9: FlexJointPlant.fmu has no such variable"),
+    ([{"from": "plant.i_m1", "to": "controller.q_l1"}], "plant.i_m1 is input, not an output"),
+    ([{"from": "plant.q_l1", "to": "controller.q_l1"}], "controller input 'q_l2' is not connected"),
+    ([{"from": "plant.q_l1", "to": "plant.i_m1"}], "stays inside one FMU"),
+])
+def test_bad_connections_are_named(cosim, connections, message):
+    from orchestrator.scenario import ScenarioError
+
+    raw = dict(scenario(stop=0.1), connections=connections)
+    with pytest.raises(ScenarioError, match=message.replace(".", "\\.").replace("(", "\\(")):
+        cosim(raw)
