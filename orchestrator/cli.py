@@ -73,6 +73,15 @@ def _analyze(args):
     print(f"  max_stable_step {'> %g s (whole scan)' % result['scanned_steps'][1] if limit is None else '%.6g s' % limit}")
 
 
+def _export(args):
+    from . import export
+
+    scenario = _scenario(args)
+    path = (export.osp if args.format == "osp" else export.ssp)(scenario, args.out, args.fmus)
+    print(f"{args.format}: {path}")
+    print(export.note(scenario))
+
+
 def _paper(args):
     from .paper import paper
 
@@ -108,6 +117,10 @@ def make_parser():
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
     p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
     p.add_argument("--json", action="store_true", help="print JSON")
+    p = command("export", _export, "export the system as an OSP folder (libcosim) or an SSP 1.0 archive",
+                scenario=True)
+    p.add_argument("--format", choices=("osp", "ssp"), required=True)
+    p.add_argument("--out", required=True, help="folder (osp) or .ssp file (ssp)")
     p = command("paper", _paper, "the paper's experiments, the step study and report.md", out="out/paper")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
     p.add_argument("--scenarios", default=None, help="folder of the paper's scenarios (default: scenarios/)")

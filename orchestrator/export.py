@@ -1,0 +1,135 @@
+"""Export a scenario's system for other FMI tools: an OSP folder (libcosim) or an SSP 1.0 archive.
+
+Both carry the FMUs, every connection and the scenario's parameter values.
+Neither format can express the master's ``gauss-seidel`` ordering or a
+``delay_steps``: libcosim's fixed-step algorithm (and fmpy's SSP simulator) is
+Jacobi. Exporting a gauss-seidel scenario therefore says that the exported
+system runs as ``master.algorithm = "jacobi"``, and a delay is an error.
+"""
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement, indent, tostring
+
+from .errors import FlexcosimError
+from .results import ensure_folder
+from .system import ROLES, open_system
+
+OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
+SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+
+
+def _system_facts(scenario, fmu_dir):
+    """Links, FMU paths and typed parameters, checked by opening the system once."""
+    if scenario.delay_steps:
+        raise FlexcosimError(f"{scenario.source}: master.delay_steps = {scenario.delay_steps}: OSP and SSP "
+                             f"systems cannot express a delay")
+    with open_system(scenario, fmu_dir) as system:
+        facts = dict(links=list(system.links), paths={}, parameters={}, connectors={})
+        for role in ROLES:
+            inst = system.instance(role)
+            facts["paths"][role] = inst.path
+            facts["parameters"][role] = [(name, inst.variables[name].type, value)
+                                         for name, value in getattr(scenario, role).parameters.items()]
+            facts["connectors"][role] = [(v.name, v.causality, v.unit) for v in inst.variables.values()
+                                         if v.causality in ("input", "output") and v.type == "Real"]
+    return facts
+
+
+def _text(value, kind):
+    if kind == "Boolean":
+        return "true" if value else "false"
+    return repr(float(value)) if kind == "Real" else str(value)
+
+
+def _xml(root):
+    indent(root)
+    return b'<?xml version="1.0" encoding="utf-8"?>\n' + tostring(root, encoding="utf-8") + b"\n"
+
+
+def osp(scenario, out, fmu_dir="build/fmus"):
+    """Write ``out/OspSystemStructure.xml`` and the FMUs; return the XML path."""
+    facts = _system_facts(scenario, fmu_dir)
+    out = ensure_folder(out)
+    root = Element("OspSystemStructure", {"xmlns": OSP_NS, "version": "0.1"})
+    SubElement(root, "StartTime").text = repr(scenario.start_time)
+    SubElement(root, "BaseStepSize").text = repr(scenario.plant.step)
+    SubElement(root, "Algorithm").text = "fixedStep"
+    simulators = SubElement(root, "Simulators")
+    for role in ROLES:
+        path = facts["paths"][role]
+        shutil.copy2(path, out / path.name)
+        sim = SubElement(simulators, "Simulator", {"name": role, "source": path.name,
+                                                   "stepSize": repr(getattr(scenario, role).step)})
+        values = SubElement(sim, "InitialValues")
+        for name, kind, value in facts["parameters"][role]:
+            SubElement(SubElement(values, "InitialValue", {"variable": name}), kind,
+                       {"value": _text(value, kind)})
+    connections = SubElement(root, "Connections")
+    for src_role, src, dst_role, dst in facts["links"]:
+        c = SubElement(connections, "VariableConnection")
+        SubElement(c, "Variable", {"simulator": src_role, "name": src})
+        SubElement(c, "Variable", {"simulator": dst_role, "name": dst})
+    target = out / "OspSystemStructure.xml"
+    target.write_bytes(_xml(root))
+    return target
+
+
+def ssd_tree(scenario, facts):
+    """The SystemStructure.ssd element tree (SSP 1.0) of a scenario."""
+    q = lambda ns, tag: f"{{{ns}}}{tag}"  # noqa: E731
+    root = Element(q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": scenario.name})
+    system = SubElement(root, q(SSD_NS, "System"), {"name": scenario.name})
+    elements = SubElement(system, q(SSD_NS, "Elements"))
+    for role in ROLES:
+        path = facts["paths"][role]
+        comp = SubElement(elements, q(SSD_NS, "Component"), {
+            "name": role, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{path.name}"})
+        connectors = SubElement(comp, q(SSD_NS, "Connectors"))
+        for name, causality, unit in facts["connectors"][role]:
+            c = SubElement(connectors, q(SSD_NS, "Connector"), {"name": name, "kind": causality})
+            SubElement(c, q(SSC_NS, "Real"), {"unit": unit} if unit else {})
+        if facts["parameters"][role]:
+            binding = SubElement(SubElement(comp, q(SSD_NS, "ParameterBindings")), q(SSD_NS, "ParameterBinding"))
+            pset = SubElement(SubElement(binding, q(SSD_NS, "ParameterValues")), q(SSV_NS, "ParameterSet"),
+                              {"version": "1.0", "name": f"{scenario.name}_{role}"})
+            params = SubElement(pset, q(SSV_NS, "Parameters"))
+            for name, kind, value in facts["parameters"][role]:
+                SubElement(SubElement(params, q(SSV_NS, "Parameter"), {"name": name}), q(SSV_NS, kind),
+                           {"value": _text(value, kind)})
+    connections = SubElement(system, q(SSD_NS, "Connections"))
+    for src_role, src, dst_role, dst in facts["links"]:
+        SubElement(connections, q(SSD_NS, "Connection"), {"startElement": src_role, "startConnector": src,
+                                                          "endElement": dst_role, "endConnector": dst})
+    SubElement(root, q(SSD_NS, "DefaultExperiment"), {"startTime": repr(scenario.start_time),
+                                                      "stopTime": repr(scenario.start_time + scenario.stop_time)})
+    return root
+
+
+def ssp(scenario, out, fmu_dir="build/fmus"):
+    """Write the SSP archive ``out`` (a ``.ssp`` file): SystemStructure.ssd and resources/*.fmu."""
+    from xml.etree.ElementTree import register_namespace
+
+    facts = _system_facts(scenario, fmu_dir)
+    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS)):
+        register_namespace(prefix, ns)
+    out = Path(out)
+    ensure_folder(out.parent)
+    with tempfile.NamedTemporaryFile(dir=out.parent, suffix=".part", delete=False) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr("SystemStructure.ssd", _xml(ssd_tree(scenario, facts)))
+            for role in ROLES:
+                z.write(facts["paths"][role], f"resources/{facts['paths'][role].name}")
+    Path(tmp.name).replace(out)
+    return out
+
+
+def note(scenario):
+    """What the exported system's semantics are, for the user."""
+    if scenario.algorithm == "jacobi":
+        return "the exported system runs as the scenario's jacobi master"
+    return ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
+            "master.algorithm = 'jacobi' (compare with flexcosim run --set master.algorithm=jacobi)")

@@ -1,0 +1,102 @@
+"""Foreign masters: libcosim runs the exported OSP system, fmpy reads and runs the SSP archive."""
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy.ssp.simulation import simulate_ssp
+from fmpy.ssp.ssd import read_ssd
+
+from orchestrator import export, master, osp_run
+from orchestrator.instance import FmuInstance
+from orchestrator.scenario import load
+from orchestrator.system import open_system
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
+
+
+def jacobi_run(scenario, fmu_dir):
+    with open_system(scenario, fmu_dir) as system:
+        return master.run(system, scenario).table
+
+
+@pytest.mark.parametrize("name", ["paper_c1", "paper_int"])
+@pytest.mark.parametrize("h_c", [0.001, 0.01])
+def test_libcosim_runs_the_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, name, h_c):
+    """libcosim's multi-rate fixed-step algorithm is flexcosim's jacobi: u_k = g(q(t_{k-1}), x_c(t_k))."""
+    scenario = load(SCENARIOS / f"{name}.toml", [f"controller.step={h_c}", "master.algorithm=jacobi"])
+    xml = export.osp(scenario, tmp_path, fmu_dir)
+    theirs = osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": Q, "controller": ["i_m1", "i_m2"]})
+    ours = jacobi_run(scenario, fmu_dir)
+    assert len(theirs) == len(ours) == 20001
+    dq = np.abs(theirs[[f"plant.{q}" for q in Q]].to_numpy() - ours[[f"plant.{q}" for q in Q]].to_numpy()).max()
+    print(f"{name} at h_c = {h_c}: max |dq| = {dq:.3e} rad")
+    assert dq <= 1e-9
+    # libcosim's observer shows no controller output before the first step (row 0); from then on the
+    # commands are the ones flexcosim applies, to rounding
+    u = ["controller.i_m1", "controller.i_m2"]
+    assert np.allclose(theirs[u].to_numpy()[1:], ours[u].to_numpy()[1:], rtol=0, atol=1e-12)
+    assert np.all(theirs[u].to_numpy()[0] == 0.0)
+
+
+def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
+    scenario = load(SCENARIOS / "paper_c2.toml")
+    archive = export.ssp(scenario, tmp_path / "c2.ssp", fmu_dir)
+    ssd = read_ssd(str(archive), validate=True)  # against the SSP 1.0 schemas that fmpy ships
+    components = {c.name: c for c in ssd.system.elements}
+    assert {n: c.source for n, c in components.items()} == {"plant": "resources/FlexJointPlant.fmu",
+                                                            "controller": "resources/SatPbc.fmu"}
+    assert {(c.name, c.kind) for c in components["controller"].connectors} >= {("q_l1", "input"), ("i_m1", "output")}
+    links = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
+    assert links == {("plant", q, "controller", q) for q in Q} | {("controller", f"i_m{i}", "plant", f"i_m{i}")
+                                                                  for i in (1, 2)}
+    params = {p.name: p.value for b in components["controller"].parameterBindings
+              for s in b.parameterValues for p in s.parameters}
+    assert {k: params[k] for k in ("alpha_l1", "alpha_m2", "R_cl2", "observer_method")} == {
+        "alpha_l1": "0.2", "alpha_m2": "1.0", "R_cl2": "40.0", "observer_method": "rk4"}
+
+
+def _parameter_set(archive):
+    """The SSD's parameter values in the form fmpy's simulate_ssp applies (component-prefixed, no Strings)."""
+    ssd = read_ssd(str(archive))
+    parameters = [types.SimpleNamespace(name=f"{c.name}.{p.name}", value=float(p.value))
+                  for c in ssd.system.elements for b in c.parameterBindings for s in b.parameterValues
+                  for p in s.parameters if p.type == "Real"]
+    return types.SimpleNamespace(parameters=parameters)
+
+
+def test_fmpy_simulate_ssp_is_jacobi_from_zero_connectors(tmp_path, fmu_dir):
+    """simulate_ssp starts every connector at 0 instead of the initial outputs. Where those are 0 (set
+    point q* = 0, robot at rest there, a push on link 1), it runs exactly as flexcosim's jacobi."""
+    sets = ["master.algorithm=jacobi", "stop_time=2", "controller.parameters.q_ref1=0.0",
+            "controller.parameters.q_ref2=0.0", "plant.parameters.dq_l1_0=0.5"]
+    scenario = load(SCENARIOS / "paper_c2.toml", sets)
+    archive = export.ssp(scenario, tmp_path / "push.ssp", fmu_dir)
+    theirs = simulate_ssp(str(archive), stop_time=2.0, step_size=1e-3, parameter_set=_parameter_set(archive))
+    ours = jacobi_run(scenario, fmu_dir)
+    # fmpy labels each row with its step's start time but records the values at its end, and it adds the
+    # step to the time (2000 additions of 1e-3 stay below 2.0, so it takes one step more than asked)
+    assert len(theirs) == 2001 and theirs["time"][-1] < 2.0
+    q_theirs = np.column_stack([theirs[f"plant.{q}"] for q in Q])[:2000]
+    q_ours = ours[[f"plant.{q}" for q in Q]].to_numpy()[1:]
+    assert np.abs(q_ours).max() > 0.05
+    assert np.abs(q_theirs - q_ours).max() <= 1e-12
+
+
+def test_fmpy_simulate_ssp_differs_by_the_first_command_alone(tmp_path, fmu_dir):
+    """For paper_c1 the plant gets 0 instead of u_0 over the first step: after that step the angles differ
+    by exactly the one-step response of the plant to u_0 from rest."""
+    scenario = load(SCENARIOS / "paper_c1.toml", ["master.algorithm=jacobi", "stop_time=0.01"])
+    archive = export.ssp(scenario, tmp_path / "c1.ssp", fmu_dir)
+    theirs = simulate_ssp(str(archive), stop_time=0.01, step_size=1e-3, parameter_set=_parameter_set(archive))
+    ours = jacobi_run(scenario, fmu_dir)
+    u_0 = list(ours[["controller.i_m1", "controller.i_m2"]].iloc[0])
+    with FmuInstance(scenario.fmu_path("plant", fmu_dir), "alone") as plant:
+        plant.initialize()
+        plant.set(["i_m1", "i_m2"], u_0)
+        plant.step(0.0, 1e-3)
+        response = np.array(plant.get(Q))
+    first = np.array([theirs[f"plant.{q}"][0] for q in Q])
+    assert np.allclose(list(ours[[f"plant.{q}" for q in Q]].iloc[1]) - first, response, rtol=1e-12, atol=1e-16)
+    assert np.abs(response).max() > 1e-6
