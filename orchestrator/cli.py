@@ -82,6 +82,13 @@ def _export(args):
     print(export.note(scenario))
 
 
+def _crosscheck(args):
+    from .crosscheck import write
+
+    for model, folder in write(args.out, args.fmus).items():
+        print(f"{model:15s} {folder}")
+
+
 def _paper(args):
     from .paper import paper
 
@@ -121,6 +128,8 @@ def make_parser():
                 scenario=True)
     p.add_argument("--format", choices=("osp", "ssp"), required=True)
     p.add_argument("--out", required=True, help="folder (osp) or .ssp file (ssp)")
+    command("crosscheck", _crosscheck, "write FMI cross-check bundles (FMU, _in.csv, _ref.csv, _ref.opt)",
+            out="out/crosscheck")
     p = command("paper", _paper, "the paper's experiments, the step study and report.md", out="out/paper")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
     p.add_argument("--scenarios", default=None, help="folder of the paper's scenarios (default: scenarios/)")

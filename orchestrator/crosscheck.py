@@ -1,0 +1,123 @@
+"""FMI cross-check bundles: each FMU with an input file, a reference result and its options.
+
+Layout per model (as the FMI cross-check repository has it)::
+
+    <Model>/<Model>.fmu  <Model>_in.csv  <Model>_ref.csv  <Model>_ref.opt  README.md
+
+The reference is made without FMI: scipy's DOP853 (rtol 1e-12) integrates
+the FMU's own equation functions. It follows the sampling of a co-simulation
+importer such as fmpy: at every communication point t_k the input, linearly
+interpolated from ``_in.csv``, is held over [t_k, t_k + StepSize); the
+outputs recorded at t_{k+1} are computed after that step, so the feedthrough
+outputs (``tau_*``, ``i_m*``) at t_{k+1} still see the input held from t_k.
+"""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.integrate import solve_ivp
+
+from .build import build_all
+from .models import LAWS
+from .reference import measurements
+from .results import _atomic_write, ensure_folder
+from fmus.plant import flexjoint
+
+OPTIONS = dict(StartTime=0.0, StopTime=10.0, StepSize=0.01, RelTol=1e-6)
+PLANT_OUT = ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2", "H", "tau_1", "tau_2")
+
+
+def _inputs(model, t):
+    """Smooth test inputs: currents beyond the 1.2 A limit for the plant, a swinging robot for controllers."""
+    if model == "FlexJointPlant":
+        return {"i_m1": 1.5 * np.sin(0.8 * t), "i_m2": 0.8 * np.cos(1.3 * t)}
+    q = {"q_l1": -1.0 + np.cos(0.5 * t), "q_l2": 1.0 - np.exp(-0.3 * t) * np.cos(t),
+         "q_m1": -1.0 + 1.1 * np.cos(0.5 * t), "q_m2": 1.0 - np.exp(-0.3 * t) * np.cos(1.2 * t)}
+    dq = {"dq_l1": -0.5 * np.sin(0.5 * t), "dq_l2": np.exp(-0.3 * t) * (0.3 * np.cos(t) + np.sin(t)),
+          "dq_m1": -0.55 * np.sin(0.5 * t), "dq_m2": np.exp(-0.3 * t) * (0.3 * np.cos(1.2 * t) + 1.2 * np.sin(1.2 * t))}
+    return {name: {**q, **dq}[name] for name in LAWS[model].INPUTS}
+
+
+def _plant_reference(grid, u):
+    P = flexjoint.PlantParameters()
+    x, rows = np.zeros(8), []
+    for k, t in enumerate(grid):
+        held = u[max(k - 1, 0)]
+        tau = flexjoint.motor_torque(P, *held)
+        xs = list(x)
+        rows.append([t, *xs[:4], *flexjoint.velocities(P, xs), flexjoint.hamiltonian(P, xs), *tau])
+        if k + 1 < len(grid):
+            tau = flexjoint.motor_torque(P, *u[k])
+            sol = solve_ivp(lambda _, z: flexjoint.derivatives(P, list(z), tau), (t, grid[k + 1]), x,
+                            method="DOP853", rtol=1e-12, atol=1e-14)
+            x = sol.y[:, -1]
+    return pd.DataFrame(rows, columns=["time", *PLANT_OUT])
+
+
+def _controller_reference(model, grid, y):
+    law = LAWS[model]
+    P = law.Parameters()
+    x_c, rows = np.zeros(len(law.STATES)), []
+    for k, t in enumerate(grid):
+        held = list(y[max(k - 1, 0)])
+        xs = list(x_c)
+        rows.append([t, *law.control(P, xs, held), *xs, law.storage(P, xs, held)])
+        if k + 1 < len(grid) and law.STATES:
+            now = list(y[k])
+            sol = solve_ivp(lambda _, z: law.state_derivative(P, list(z), now), (t, grid[k + 1]), x_c,
+                            method="DOP853", rtol=1e-12, atol=1e-14)
+            x_c = sol.y[:, -1]
+    return pd.DataFrame(rows, columns=["time", "i_m1", "i_m2", *law.STATES, "H_c"])
+
+
+def reference(model, options=OPTIONS):
+    """``(inputs, reference)`` DataFrames of one model."""
+    n = int(round((options["StopTime"] - options["StartTime"]) / options["StepSize"]))
+    grid = options["StartTime"] + np.arange(n + 1) * options["StepSize"]
+    inputs = pd.DataFrame({"time": grid, **_inputs(model, grid)})
+    values = inputs.drop(columns="time").to_numpy()
+    ref = _plant_reference(grid, values) if model == "FlexJointPlant" else _controller_reference(model, grid, values)
+    return inputs, ref
+
+
+_README = """# Cross-check bundle: {model}
+
+- `{model}.fmu`: the FMU (FMI 2.0 co-simulation, built by flexcosim from its stdlib-only sources).
+- `{model}_in.csv`: the input signals, sampled every {step} s (interpolate linearly).
+- `{model}_ref.opt`: StartTime, StopTime, StepSize (the communication step) and RelTol.
+- `{model}_ref.csv`: the reference result.
+
+How the reference was made: without FMI, from the same equation functions that the FMU runs
+(flexcosim's `fmus` package), integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14. At every
+communication point t_k the input, linearly interpolated from `_in.csv`, is held until t_k +
+StepSize; the outputs at t_{{k+1}} are recorded after that step, so direct-feedthrough outputs
+(`tau_*`, `i_m*`, `H_c`) at t_{{k+1}} are computed with the input held from t_k. Controller states
+are integrated as the continuous ODE; the FMU's default `observer_method = "rk4"` with 1 ms
+sub-steps agrees with it to about 1e-7.
+
+Reproduce: `fmpy simulate {model}.fmu --input-file {model}_in.csv --output-interval {step}
+--stop-time {stop}`, then compare with `fmpy.util.validate_result`.
+"""
+
+
+def write(out, fmu_dir="build/fmus", options=OPTIONS):
+    """Write one bundle folder per model into ``out``; return their paths."""
+    out = ensure_folder(out)
+    folders = {}
+    for model, path in build_all(fmu_dir).items():
+        folder = ensure_folder(out / model)
+        shutil.copy2(path, folder / f"{model}.fmu")
+        inputs, ref = reference(model, options)
+        _atomic_write(folder / f"{model}_in.csv", lambda h: inputs.to_csv(h, index=False, float_format="%.17g"))
+        _atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False, float_format="%.17g"))
+        _atomic_write(folder / f"{model}_ref.opt",
+                      lambda h: h.write("".join(f"{k},{v!r}\n" for k, v in options.items())))
+        (folder / "README.md").write_text(_README.format(model=model, step=options["StepSize"],
+                                                         stop=options["StopTime"]))
+        folders[model] = folder
+    return folders
+
+
+
