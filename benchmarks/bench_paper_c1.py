@@ -4,6 +4,7 @@ Prints the wall time of
 1. ``flexcosim run scenarios/paper_c1.toml`` (the whole command, and its master loop alone);
 2. the same equations stepped in-process without FMI, with the same sampling (the Python floor);
 3. the monolithic scipy reference (DOP853, rtol 1e-11);
+4. libcosim (libcosimpy) running the exported OSP system at the same steps (its Jacobi algorithm);
 and the ratios between them.
 
 Usage: python benchmarks/bench_paper_c1.py
@@ -53,6 +54,16 @@ def in_process(scenario):
     return time.perf_counter() - started
 
 
+def libcosim(scenario):
+    from orchestrator import export, osp_run
+
+    with tempfile.TemporaryDirectory() as out:
+        xml = export.osp(scenario, out, ROOT / "build" / "fmus")
+        started = time.perf_counter()
+        osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": ["q_l1", "q_l2", "q_m1", "q_m2"]})
+        return time.perf_counter() - started
+
+
 def reference(scenario):
     law_P = sat_pbc.Parameters(**{k: v for k, v in scenario.controller.parameters.items()
                                   if k in sat_pbc.Parameters.__dataclass_fields__})
@@ -66,8 +77,10 @@ def main():
     total, loop = cli_run()
     floor = in_process(scenario)
     ref = reference(scenario)
+    cosim = libcosim(scenario)
     rows = [("flexcosim run (whole command)", total), ("flexcosim master loop (FMI, fmpy)", loop),
-            ("equations in-process, no FMI", floor), ("monolithic scipy reference", ref)]
+            ("equations in-process, no FMI", floor), ("monolithic scipy reference", ref),
+            ("libcosimpy, exported OSP system", cosim)]
     print(f"paper_c1: {scenario.stop_time:g} s at plant {scenario.plant.step * 1e3:g} ms / "
           f"controller {scenario.controller.step * 1e3:g} ms")
     for name, seconds in rows:
