@@ -1,9 +1,11 @@
-"""pythonfmu glue shared by the four FMUs: variables with units, FMU state, errors.
+"""FMI glue shared by the four FMUs: variables with units, FMU state, errors.
 
-pythonfmu 0.7 cannot write units, and its FMU state holds only registered
-variables. :class:`GlueSlave` adds both: every variable is declared once with
-its unit and description, the model description gains ``UnitDefinitions``,
-and ``get/setFMUstate`` save every attribute named in ``state_attributes``.
+The same glue serves FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3): the
+builder bundles ``fmi2_backend.py`` or ``fmi3_backend.py`` as
+``fmi_backend``, which supplies the runtime's classes and its way of writing
+units. :class:`GlueSlave` declares every variable once with its unit and
+description, and ``get/setFMUstate`` save every attribute named in
+``state_attributes`` (the runtimes save only registered variables).
 
 No Python exception may leave an FMI call: pythonfmu 0.7.0 reports it as
 fmi2Fatal after releasing the slave object, and releases it again in
@@ -13,33 +15,15 @@ with fmi2Discard, naming the problem again.
 """
 import copy
 import dataclasses
-from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real, String
-from pythonfmu.enums import Fmi2Status
-
+from . import fmi_backend as fmi
 from .numerics import euler_step, rk4_integrate
 from .parameters import ParameterError
 
-
-class _UnitReal(Real):
-    """A Real variable that writes its ``unit``, and its start value as the shortest exact repr."""
-
-    def __init__(self, name, unit, **kwargs):
-        super().__init__(name, **kwargs)
-        self.unit = unit
-
-    def to_xml(self):
-        node = super().to_xml()
-        real = node.find("Real")
-        if self.unit:
-            real.set("unit", self.unit)
-        if self.start is not None:
-            real.set("start", repr(float(self.start)))
-        return node
+Causality, Status = fmi.Causality, fmi.Status
 
 
-class GlueSlave(Fmi2Slave):
+class GlueSlave(fmi.Slave):
     """Base slave: declaration helpers, units and complete FMU state."""
 
     author = "flexcosim"
@@ -50,18 +34,19 @@ class GlueSlave(Fmi2Slave):
         self.state_attributes = []
         self._units = []
         self.failure = ""
+        fmi.declare_time(self)
 
     def declare(self, name, causality, unit, description, getter=None, start=None):
         """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it)."""
         kwargs = dict(causality=causality, description=description, getter=getter)
-        if causality == Fmi2Causality.parameter:
-            kwargs["variability"] = Fmi2Variability.fixed
-        elif causality == Fmi2Causality.output:
-            kwargs["initial"] = Fmi2Initial.exact
+        if causality == Causality.parameter:
+            kwargs["variability"] = fmi.Variability.fixed
+        elif causality == Causality.output:
+            kwargs["initial"] = fmi.Initial.exact
         if getter is None:
             setattr(self, name, float(start))
             self.state_attributes.append(name)
-        self.register_variable(_UnitReal(name, unit, **kwargs))
+        self.register_variable(fmi.Float(name, unit, **kwargs))
         if unit and unit not in self._units:
             self._units.append(unit)
 
@@ -70,14 +55,14 @@ class GlueSlave(Fmi2Slave):
         setattr(self, name, start)
         self.state_attributes.append(name)
         self.register_variable(
-            String(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                   description=description)
+            fmi.String(name, causality=Causality.parameter, variability=fmi.Variability.fixed,
+                       description=description)
         )
 
     def declare_parameters(self, parameter_class):
         """Register every field of a parameter dataclass as a fixed parameter."""
         for f in dataclasses.fields(parameter_class):
-            self.declare(f.name, Fmi2Causality.parameter, f.metadata["unit"],
+            self.declare(f.name, Causality.parameter, f.metadata["unit"],
                          f.metadata["description"], start=f.default)
 
     def build_parameters(self, parameter_class):
@@ -96,27 +81,23 @@ class GlueSlave(Fmi2Slave):
             self.configure()
         except Exception as error:  # see the module docstring
             self.failure = f"{self.instance_name}: {error}"
-            self.log(self.failure, Fmi2Status.error)
+            self.log(self.failure, Status.error)
 
     def do_step(self, current_time, step_size):
         if self.failure:
-            self.log(f"doStep refused: {self.failure}", Fmi2Status.discard)
+            self.log(f"doStep refused: {self.failure}", Status.discard)
             return False
         try:
             self.advance(current_time, step_size)
         except Exception as error:  # see the module docstring
-            self.log(f"doStep at t = {current_time!r} failed: {error}", Fmi2Status.discard)
+            self.log(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
             return False
+        if fmi.FMI_VERSION == 3:
+            self.time = current_time + step_size
         return True
 
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
-        root = super().to_xml(model_options)
-        units = Element("UnitDefinitions")
-        for unit in self._units:
-            SubElement(units, "Unit", attrib={"name": unit})
-        position = list(root).index(root.find("CoSimulation")) + 1
-        root.insert(position, units)
-        return root
+        return fmi.model_description(self, self._units, lambda: super(GlueSlave, self).to_xml(model_options))
 
     def _get_fmu_state(self):
         return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
@@ -128,7 +109,7 @@ class GlueSlave(Fmi2Slave):
             self.after_state_restored()
         except Exception as error:  # see the module docstring
             self.failure = f"{self.instance_name}: restored state is invalid: {error}"
-            self.log(self.failure, Fmi2Status.error)
+            self.log(self.failure, Status.error)
 
     def after_state_restored(self):
         """Recompute whatever derives from the saved attributes (hook)."""
@@ -154,23 +135,23 @@ class ControllerSlave(GlueSlave):
                 "observer_method",
                 "How the controller states advance over a step: 'rk4' (the ODE with inputs held)"
                 " or 'euler' (one explicit Euler update, as a digital controller)", "rk4")
-            self.declare("max_step", Fmi2Causality.parameter, "s",
+            self.declare("max_step", Causality.parameter, "s",
                          "Longest RK4 sub-step of observer_method 'rk4'", start=1e-3)
         for name in law.INPUTS:
             unit = "rad/s" if name.startswith("dq") else "rad"
-            self.declare(name, Fmi2Causality.input, unit, f"Measured {name}, from the plant output of that name",
+            self.declare(name, Causality.input, unit, f"Measured {name}, from the plant output of that name",
                          start=0.0)
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes += ["x_c", "_P_values"]
         self._P_values = {}
         for i in (0, 1):
-            self.declare(f"i_m{i + 1}", Fmi2Causality.output, "A",
+            self.declare(f"i_m{i + 1}", Causality.output, "A",
                          f"Motor {i + 1} current command", getter=lambda i=i: self.command()[i])
         for k, name in enumerate(law.STATES):
             unit = "rad" if name.startswith("x_c") else ""
-            self.declare(name, Fmi2Causality.output, unit, f"Controller state {name}",
+            self.declare(name, Causality.output, unit, f"Controller state {name}",
                          getter=lambda k=k: self.x_c[k])
-        self.declare("H_c", Fmi2Causality.output, "J",
+        self.declare("H_c", Causality.output, "J",
                      "Controller part of the closed-loop storage (see README)",
                      getter=lambda: self.law.storage(self._P, self.x_c, self.measurements()))
 

@@ -32,6 +32,14 @@ MODELS = {
 }
 
 DEFAULT_OUT = Path("build") / "fmus"
+#: FMI version -> (runtime package, its builder module, its backend module in ``fmus``)
+RUNTIMES = {2: ("pythonfmu", "pythonfmu", "fmi2_backend.py"), 3: ("pythonfmu3", "pythonfmu3", "fmi3_backend.py")}
+BACKEND = Path("fmi_backend.py")
+
+
+def default_out(fmi=2):
+    """``build/fmus`` for FMI 2.0, ``build/fmus/fmi3`` for FMI 3.0."""
+    return DEFAULT_OUT if fmi == 2 else DEFAULT_OUT / f"fmi{fmi}"
 
 # pythonfmu 0.7.0 re-executes the entry script on every fmi2Instantiate and then
 # releases a reference to the module's globals that it only borrowed
@@ -39,8 +47,21 @@ DEFAULT_OUT = Path("build") / "fmus"
 # attribute" or crashes. Each execution of this script pins one reference, which
 # balances that release exactly.
 _ENTRY_SCRIPT = '''"""Entry point of the {model} FMU; its code is the bundled package fc_{key}."""
-globals().setdefault("_pins", []).append(globals())  # balances pythonfmu 0.7.0 (PythonFMU#228)
-from fc_{key}.{module} import {model}  # noqa: E402,F401
+{pin}from fc_{key}.{module} import {model}  # noqa: E402,F401
+'''
+_PIN = 'globals().setdefault("_pins", []).append(globals())  # balances pythonfmu 0.7.0 (PythonFMU#228)\n'
+# pythonfmu3 finds the model class by searching the entry script's text for "class X(... Fmi3Slave ...):",
+# and its runtime by scanning the module for Fmi3Slave subclasses: so define exactly one, here.
+_ENTRY_SCRIPT_3 = '''"""Entry point of the {model} FMU; its code is the bundled package fc_{key}."""
+import pythonfmu3
+from fc_{key}.{module} import {model} as _Model
+
+
+class {model}(_Model, pythonfmu3.Fmi3Slave):
+    """{model}, FMI 3.0: the model class of fc_{key}.{module}."""
+
+
+del _Model
 '''
 
 
@@ -66,6 +87,9 @@ def bundle_files(source_dir, module):
     files, todo = set(), [module]
     while todo:
         name = todo.pop()
+        if Path(*name.split(".")).with_suffix(".py") == BACKEND:  # written by the build from fmi<N>_backend.py
+            files.add(BACKEND)
+            continue
         path = _module_file(source_dir, name)
         rel = path.relative_to(source_dir)
         if rel in files or not path.is_file():
@@ -79,16 +103,21 @@ def bundle_files(source_dir, module):
                 base = base[: len(base) - (node.level - 1)]
                 stem = base + (node.module.split(".") if node.module else [])
                 todo += [".".join(stem)] * bool(node.module) + [".".join(stem + [a.name]) for a in node.names]
-    return sorted(f for f in files if (source_dir / f).is_file())
+    return sorted(f for f in files if f == BACKEND or (source_dir / f).is_file())
 
 
-def digest(source_dir, model, files):
-    """Short hash of the model name, its bundled files (path and content) and the pythonfmu version."""
-    import pythonfmu
+def _runtime_version(fmi):
+    import importlib
 
-    h = hashlib.sha256(f"{model}\npythonfmu {pythonfmu.__version__}\n".encode())
+    return importlib.import_module(RUNTIMES[fmi][0]).__version__
+
+
+def digest(source_dir, model, files, fmi=2):
+    """Short hash of the model, the FMI version, its bundled files and the runtime's version."""
+    h = hashlib.sha256(f"{model}\nFMI {fmi}\n{RUNTIMES[fmi][0]} {_runtime_version(fmi)}\n".encode())
     for rel in files:
-        h.update(rel.as_posix().encode() + b"\0" + (Path(source_dir) / rel).read_bytes() + b"\0")
+        source = Path(source_dir) / (RUNTIMES[fmi][2] if rel == BACKEND else rel)
+        h.update(rel.as_posix().encode() + b"\0" + source.read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
@@ -102,41 +131,47 @@ def built_digest(fmu_path):
     return stem.rpartition("_")[2] or None
 
 
-def _check_sources(source_dir):
+def _check_sources(source_dir, fmi):
+    if fmi not in RUNTIMES:
+        raise BuildError(f"FMI version {fmi!r} is not supported: use 2 or 3")
     if not (source_dir / "__init__.py").is_file():
         raise BuildError(f"FMU sources not found: {source_dir} has no __init__.py")
-    missing = [m for m, _ in MODELS.values() if not (source_dir / (m.replace(".", "/") + ".py")).is_file()]
+    needed = [m.replace(".", "/") + ".py" for m, _ in MODELS.values()] + [RUNTIMES[fmi][2]]
+    missing = [m for m in needed if not (source_dir / m).is_file()]
     if missing:
         raise BuildError(f"FMU sources incomplete in {source_dir}: missing {', '.join(missing)}")
     try:
-        import pythonfmu  # noqa: F401
+        _runtime_version(fmi)
     except ImportError:
-        raise BuildError("pythonfmu is not installed: pip install pythonfmu") from None
+        raise BuildError(f"{RUNTIMES[fmi][0]} is not installed: pip install {RUNTIMES[fmi][0]}") from None
 
 
-def _build_one(model, module, source_dir, files, key, out_dir):
+def _build_one(model, module, source_dir, files, key, out_dir, fmi):
+    runtime, builder, backend = RUNTIMES[fmi]
     with tempfile.TemporaryDirectory(prefix="flexcosim_build_") as tmp:
         tmp = Path(tmp)
         package = tmp / f"fc_{key}"
         for rel in files:
             (package / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(source_dir / rel, package / rel)
+            shutil.copy2(source_dir / (backend if rel == BACKEND else rel), package / rel)
         script = tmp / f"{model}_{key}.py"
-        script.write_text(_ENTRY_SCRIPT.format(model=model, key=key, module=module))
+        _fields = dict(model=model, key=key, module=module)
+        template = _ENTRY_SCRIPT.format(pin=_PIN, **_fields) if fmi == 2 else _ENTRY_SCRIPT_3.format(**_fields)
+        script.write_text(template)
         dest = tmp / "out"
-        command = [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(dest),
+        command = [sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(dest),
                    "--handle-state", "--serialize-state", str(package)]
         done = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
         built = dest / f"{model}.fmu"
         if done.returncode != 0 or not built.is_file():
-            raise BuildError(f"pythonfmu failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
+            raise BuildError(f"{runtime} failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
         target = out_dir / f"{model}.fmu"
         shutil.move(str(built), str(target.with_suffix(".fmu.part")))
         target.with_suffix(".fmu.part").replace(target)
     return target
 
 
-def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
+def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     """Build every FMU of :data:`MODELS` into ``out_dir`` where its sources changed.
 
     Parameters
@@ -149,6 +184,8 @@ def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
         Rebuild even when the FMU is up to date.
     log : callable, optional
         Called with one line of progress per FMU.
+    fmi : int
+        FMI version: 2 (pythonfmu) or 3 (pythonfmu3); default folder ``build/fmus`` or ``build/fmus/fmi3``.
 
     Returns
     -------
@@ -156,8 +193,8 @@ def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
         Model name -> path of its FMU.
     """
     source_dir = Path(source_dir).resolve() if source_dir else default_sources()
-    out_dir = Path(out_dir)
-    _check_sources(source_dir)
+    out_dir = Path(out_dir) if out_dir else default_out(fmi)
+    _check_sources(source_dir, fmi)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -165,12 +202,12 @@ def build_all(out_dir=DEFAULT_OUT, source_dir=None, force=False, log=None):
     paths = {}
     for model, (module, _) in MODELS.items():
         files = bundle_files(source_dir, module)
-        key = digest(source_dir, model, files)
+        key = digest(source_dir, model, files, fmi)
         target = out_dir / f"{model}.fmu"
         if not force and built_digest(target) == key:
             status = "up to date"
         else:
-            _build_one(model, module, source_dir, files, key, out_dir)
+            _build_one(model, module, source_dir, files, key, out_dir, fmi)
             status = "built"
         paths[model] = target
         if log:

@@ -16,7 +16,7 @@ def _scenario(args):
 def _build(args):
     from .build import build_all
 
-    build_all(args.out, force=args.force, log=print)
+    build_all(args.out, force=args.force, log=print, fmi=args.fmi)
 
 
 def _list(args):
@@ -114,7 +114,9 @@ def make_parser():
         p.set_defaults(handler=handler)
         return p
 
-    p = command("build", _build, "build the four FMUs (only those whose sources changed)", out=FMUS)
+    p = command("build", _build, "build the four FMUs (only those whose sources changed)")
+    p.add_argument("--out", default=None, help="output folder (default: build/fmus, or build/fmus/fmi3)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default: 2)")
     p.add_argument("--force", action="store_true", help="rebuild even when up to date")
     p = command("list", _list, "every FMU with every variable (causality, unit, start, description)")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables (as in the README)")

@@ -62,9 +62,14 @@ class FmuInstance:
             shutil.rmtree(self._unzip, ignore_errors=True)
             raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
         self._vr = {name: v.valueReference for name, v in self.variables.items()}
+        self.fmi3 = self.description.fmiVersion.startswith("3")
 
-    def _log(self, env, instance, status, category, message):
-        self.messages.append(f"[{_STATUS[status] if status < len(_STATUS) else status}] {message.decode(errors='replace')}")
+    def _log(self, *args):
+        # FMI 2.0: (environment, instance, status, category, message); FMI 3.0: (environment, status, category,
+        # message)
+        status, message = args[-3], args[-1]
+        text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+        self.messages.append(f"[{_STATUS[status] if 0 <= status < len(_STATUS) else status}] {text}")
 
     def _last_message(self):
         return f" ({self.messages[-1]})" if self.messages else ""
@@ -79,6 +84,7 @@ class FmuInstance:
         """Names of the variables of one causality, in model-description order."""
         return [n for n, v in self.variables.items() if v.causality == causality]
 
+
     def refs(self, names):
         """Value references for variable names; an unknown name raises with close matches."""
         try:
@@ -90,8 +96,9 @@ class FmuInstance:
         """Raise FmuError unless ``value`` fits the declared type of variable ``name``."""
         self.refs([name])
         kind = self.variables[name].type
-        ok = {"Real": isinstance(value, (int, float)) and not isinstance(value, bool),
-              "Integer": isinstance(value, int) and not isinstance(value, bool),
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        integer = isinstance(value, int) and not isinstance(value, bool)
+        ok = {"Real": number, "Float64": number, "Integer": integer, "Int32": integer,
               "Boolean": isinstance(value, bool), "String": isinstance(value, str)}.get(kind, False)
         if not ok:
             raise FmuError(f"{self.name}: {name} is {kind}, got {type(value).__name__} {value!r}")
@@ -101,11 +108,17 @@ class FmuInstance:
         parameters = dict(parameters or {})
         for name, value in parameters.items():
             self.check_value(name, value)
-        self._call("setupExperiment", self.slave.setupExperiment, None, start_time)
-        self._call("enterInitializationMode", self.slave.enterInitializationMode)
+        if self.fmi3:
+            self._call("enterInitializationMode", self.slave.enterInitializationMode, None, start_time)
+            setters = {"Float64": self.slave.setFloat64, "Int32": self.slave.setInt32,
+                       "Boolean": self.slave.setBoolean, "String": self.slave.setString}
+        else:
+            self._call("setupExperiment", self.slave.setupExperiment, None, start_time)
+            self._call("enterInitializationMode", self.slave.enterInitializationMode)
+            setters = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
+                       "Boolean": self.slave.setBoolean, "String": self.slave.setString}
         for name, value in parameters.items():
-            setter = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-                      "Boolean": self.slave.setBoolean, "String": self.slave.setString}[self.variables[name].type]
+            setter = setters[self.variables[name].type]
             self._call(f"setting {name}", setter, self.refs([name]), [value])
         self._call("exitInitializationMode", self.slave.exitInitializationMode)
         errors = [m for m in self.messages if m.startswith(("[error]", "[fatal]"))]
@@ -117,11 +130,19 @@ class FmuInstance:
         refs = self.refs(names)
         vr = (fmi2ValueReference * len(refs))(*refs)
         value = (fmi2Real * len(refs))()
-        get, component, n = self.slave.fmi2GetReal, self.slave.component, len(refs)
+        component, n = self.slave.component, len(refs)
+        if self.fmi3:
+            get3 = self.slave.fmi3GetFloat64
 
-        def read():
-            get(component, vr, n, value)
-            return list(value)
+            def read():
+                get3(component, vr, n, value, n)
+                return list(value)
+        else:
+            get = self.slave.fmi2GetReal
+
+            def read():
+                get(component, vr, n, value)
+                return list(value)
 
         return read
 
@@ -130,24 +151,35 @@ class FmuInstance:
         refs = self.refs(names)
         vr = (fmi2ValueReference * len(refs))(*refs)
         value = (fmi2Real * len(refs))()
-        put, component, n = self.slave.fmi2SetReal, self.slave.component, len(refs)
+        component, n = self.slave.component, len(refs)
+        if self.fmi3:
+            put3 = self.slave.fmi3SetFloat64
 
-        def write(values):
-            value[:] = values
-            put(component, vr, n, value)
+            def write(values):
+                value[:] = values
+                put3(component, vr, n, value, n)
+        else:
+            put = self.slave.fmi2SetReal
+
+            def write(values):
+                value[:] = values
+                put(component, vr, n, value)
 
         return write
 
     def get(self, names):
-        """Real values of named variables."""
-        return self._call("getReal", self.slave.getReal, self.refs(names))
+        """Real (Float64) values of named variables."""
+        getter = self.slave.getFloat64 if self.fmi3 else self.slave.getReal
+        return self._call("getReal", getter, self.refs(names))
 
     def set(self, names, values):
-        """Set Real variables by name."""
-        self._call("setReal", self.slave.setReal, self.refs(names), list(values))
+        """Set Real (Float64) variables by name."""
+        setter = self.slave.setFloat64 if self.fmi3 else self.slave.setReal
+        self._call("setReal", setter, self.refs(names), list(values))
 
     def get_string(self, name):
-        return self._call("getString", self.slave.getString, self.refs([name]))[0].decode()
+        value = self._call("getString", self.slave.getString, self.refs([name]))[0]
+        return value.decode() if isinstance(value, bytes) else value
 
     def step(self, time, step_size):
         """One ``doStep`` from ``time`` over ``step_size``."""

@@ -5,6 +5,7 @@ Schema (every key is checked; unknown keys are errors)::
     name = "paper_c1"              # required; also the name of the CSV
     stop_time = 20.0               # required, > 0 [s]
     start_time = 0.0               # optional [s]
+    fmi_version = 2                # optional: 2 (build/fmus) or 3 (build/fmus/fmi3, pythonfmu3)
     output_interval = 0.001        # optional [s], a multiple of plant.step (default: plant.step)
                                    # stop_time must be a whole number of plant steps; when it is not
                                    # one of controller steps, the last controller step is shorter
@@ -88,6 +89,7 @@ class Scenario:
     start_time: float = 0.0
     output_interval: float | None = None
     description: str = ""
+    fmi_version: int = 2
     connections: tuple = ()
     sweep: tuple = ()  # ((dotted key, (values...)), ...)
     source: str = "<scenario>"
@@ -109,7 +111,11 @@ class Scenario:
         if value.endswith(".fmu"):
             path = Path(value)
             return path if path.is_absolute() else Path(self.source).parent / path
-        return Path(fmu_dir) / f"{value}.fmu"
+        return self.model_dir(fmu_dir) / f"{value}.fmu"
+
+    def model_dir(self, fmu_dir):
+        """Where flexcosim's own models of this scenario's FMI version are built."""
+        return Path(fmu_dir) if self.fmi_version == 2 else Path(fmu_dir) / f"fmi{self.fmi_version}"
 
 
 def _whole(ratio):
@@ -215,8 +221,8 @@ def _sweep(check, data):
 def validate(raw, source="<scenario>"):
     """Validate a raw scenario dict; raise ScenarioError listing every problem."""
     check = _Checker(source)
-    top = ("name", "description", "stop_time", "start_time", "output_interval", "plant", "controller",
-           "master", "connections", "sweep")
+    top = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "plant",
+           "controller", "master", "connections", "sweep")
     raw = check.table(raw, "", top, required=("name", "stop_time", "plant", "controller"))
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
@@ -245,13 +251,16 @@ def validate(raw, source="<scenario>"):
         if stop_time and not _whole(stop_time / plant.step):
             check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s), "
                                        f"got {stop_time:g} s")
+    fmi_version = raw.get("fmi_version", 2)
+    if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
+        check.problem("fmi_version", f"must be 2 or 3, got {fmi_version!r}")
     connections = _connections(check, raw.get("connections", []))
     sweep = _sweep(check, raw.get("sweep", {}))
     if check.problems:
         raise ScenarioError(check.problems)
     return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
                     algorithm=algorithm, delay_steps=delay, divergence_limit=limit,
-                    output_interval=output_interval, description=raw.get("description", ""),
+                    output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
                     connections=connections, sweep=sweep, source=str(source), raw=raw)
 
 

@@ -36,7 +36,7 @@ class System:
 def fmu_files(scenario, fmu_dir):
     """The .fmu of each role, building flexcosim's own models if they are missing or stale."""
     if any(not getattr(scenario, r).fmu.endswith(".fmu") for r in ROLES):
-        build_all(fmu_dir)
+        build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version)
     paths = {}
     for role in ROLES:
         value = getattr(scenario, role).fmu

@@ -35,3 +35,11 @@ def scenario(controller="SatPbc", h_c=0.001, h_p=0.001, stop=1.0, params=None, *
     """A raw scenario dict for the tests."""
     return {"name": "t", "stop_time": stop, "plant": {"fmu": "FlexJointPlant", "step": h_p},
             "controller": {"fmu": controller, "step": h_c, "parameters": dict(params or {})}, "master": master}
+
+
+@pytest.fixture(scope="session")
+def fmu3_root(tmp_path_factory):
+    """A --fmus folder whose fmi3/ holds freshly built FMI 3.0 FMUs."""
+    root = tmp_path_factory.mktemp("fmus_root")
+    build_all(root / "fmi3", fmi=3)
+    return root

@@ -59,7 +59,7 @@ def test_cli_build_reports_errors_without_traceback(tmp_path):
 
 
 def test_fmu_code_is_stdlib_only():
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu"}
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "pythonfmu3"}
     for path in default_sources().rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):

@@ -63,6 +63,14 @@ def test_bad_input_exits_non_zero_naming_the_problem(tmp_path, fmu_dir, args, me
     assert not list(tmp_path.glob("*.csv"))
 
 
+def test_build_fmi3_from_the_command_line(tmp_path):
+    done = flexcosim("build", "--fmi", "3", "--out", tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in tmp_path.glob("*.fmu")) == ["FlexJointPlant.fmu", "PiPbc.fmu", "SatIntPbc.fmu",
+                                                              "SatPbc.fmu"]
+    assert flexcosim("build", "--fmi", "3", "--out", tmp_path).stdout.count("up to date") == 4
+
+
 def test_missing_scenario_file(tmp_path):
     done = flexcosim("analyze", tmp_path / "nope.toml")
     assert done.returncode == 2 and "no such scenario file" in done.stderr

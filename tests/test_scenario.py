@@ -50,6 +50,7 @@ def test_step_study_sweeps_both_observers_over_the_issue_grid():
     (with_(stop_time=1.0005), "stop_time: must be a whole number of plant steps"),
     (with_(controller__parameters=[1]), "controller.parameters: must be a table"),
     (with_(sweep={"controller.step": 0.01}), "sweep.controller.step: must be a non-empty array"),
+    (with_(fmi_version=4), "fmi_version: must be 2 or 3, got 4"),
 ])
 def test_schema_errors_name_file_and_key(raw, message):
     with pytest.raises(ScenarioError, match=f"my.toml: {message}"):

@@ -1,7 +1,5 @@
 """FMU glue of the flexible-joint robot (eq. ``sys``)."""
-from pythonfmu import Fmi2Causality
-
-from ..fmi_glue import GlueSlave
+from ..fmi_glue import Causality, GlueSlave
 from ..numerics import dopri5_integrate
 from ..parameters import ParameterError
 from . import flexjoint
@@ -23,25 +21,25 @@ class FlexJointPlant(GlueSlave):
         self.declare_parameters(flexjoint.PlantParameters)
         for name in _START:
             unit = "rad/s" if name.startswith("dq") else "rad"
-            self.declare(f"{name}_0", Fmi2Causality.parameter, unit, f"Initial value of {name}", start=0.0)
-        self.declare("rtol", Fmi2Causality.parameter, "1", "Relative tolerance of the DOPRI5 integrator", start=1e-10)
-        self.declare("atol", Fmi2Causality.parameter, "1", "Absolute tolerance of the DOPRI5 integrator", start=1e-12)
+            self.declare(f"{name}_0", Causality.parameter, unit, f"Initial value of {name}", start=0.0)
+        self.declare("rtol", Causality.parameter, "1", "Relative tolerance of the DOPRI5 integrator", start=1e-10)
+        self.declare("atol", Causality.parameter, "1", "Absolute tolerance of the DOPRI5 integrator", start=1e-12)
         for i in (1, 2):
-            self.declare(f"i_m{i}", Fmi2Causality.input, "A", f"Motor {i} current command", start=0.0)
+            self.declare(f"i_m{i}", Causality.input, "A", f"Motor {i} current command", start=0.0)
         self.x = [0.0] * 8
         self.h_next = 1e-3
         self.state_attributes += ["x", "h_next"]
         self._P = flexjoint.PlantParameters()
         self._v = (0.0,) * 4
         for k, name in enumerate(_START[:4]):
-            self.declare(name, Fmi2Causality.output, "rad", _MEANING[name], getter=lambda k=k: self.x[k])
+            self.declare(name, Causality.output, "rad", _MEANING[name], getter=lambda k=k: self.x[k])
         for k, name in enumerate(_START[4:]):
-            self.declare(name, Fmi2Causality.output, "rad/s", f"Rate of the {_MEANING[name[1:]][0].lower()}"
+            self.declare(name, Causality.output, "rad/s", f"Rate of the {_MEANING[name[1:]][0].lower()}"
                          f"{_MEANING[name[1:]][1:]}", getter=lambda k=k: self._v[k])
-        self.declare("H", Fmi2Causality.output, "J", "Stored energy H(q, p)",
+        self.declare("H", Causality.output, "J", "Stored energy H(q, p)",
                      getter=lambda: flexjoint.hamiltonian(self._P, self.x))
         for i in (0, 1):
-            self.declare(f"tau_{i + 1}", Fmi2Causality.output, "N.m", f"Torque applied by motor {i + 1}",
+            self.declare(f"tau_{i + 1}", Causality.output, "N.m", f"Torque applied by motor {i + 1}",
                          getter=lambda i=i: self.torque()[i])
 
     def torque(self):

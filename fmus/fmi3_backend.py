@@ -1,0 +1,37 @@
+"""FMI 3.0 through pythonfmu3: what :mod:`fmus.fmi_glue` needs from an FMI runtime.
+
+The builder bundles this file, or :mod:`fmus.fmi2_backend`, into an FMU as
+``fmi_backend.py``; the glue is the same for both versions.
+"""
+from pythonfmu3 import Fmi3Causality as Causality  # noqa: F401
+from pythonfmu3 import Fmi3Initial as Initial  # noqa: F401
+from pythonfmu3 import Fmi3Slave as Slave  # noqa: F401
+from pythonfmu3 import Fmi3Variability as Variability  # noqa: F401
+from pythonfmu3 import Float64, String, Unit  # noqa: F401
+from pythonfmu3.enums import Fmi3Status as Status  # noqa: F401
+
+FMI_VERSION = 3
+
+
+class Float(Float64):
+    """A Float64 variable that writes its start value as the shortest exact repr."""
+
+    def __init__(self, name, unit, **kwargs):
+        super().__init__(name, unit=unit or None, **kwargs)
+
+    def to_xml(self):
+        node = super().to_xml()
+        if self.start is not None:
+            node.set("start", repr(float(self.start)))
+        return node
+
+
+def declare_time(slave):
+    """FMI 3.0 requires the independent variable: ``time``, the end of the last step."""
+    slave.declare("time", Causality.independent, "s", "Simulation time at the end of the last step", start=0.0)
+
+
+def model_description(slave, units, to_xml):
+    """``to_xml()`` after registering ``units`` (pythonfmu3 writes UnitDefinitions itself)."""
+    slave.register_units([Unit(name) for name in units])
+    return to_xml()
