@@ -32,7 +32,6 @@ import time as clock
 import numpy as np
 import pandas as pd
 
-from .instance import FmuError
 from .results import Results
 
 ANGLES = ("q_l1", "q_l2", "q_m1", "q_m2")
@@ -42,7 +41,7 @@ def _angle_columns(plant_outputs):
     return [i for i, name in enumerate(plant_outputs) if name in ANGLES]
 
 
-def run(system, scenario, progress=None):
+def run(system, scenario):
     """Run the co-simulation of an opened :class:`~orchestrator.system.System`.
 
     Parameters
@@ -51,8 +50,6 @@ def run(system, scenario, progress=None):
         Initialised plant and controller.
     scenario : Scenario
         Steps, algorithm, delay, stop time, output interval.
-    progress : callable, optional
-        Called with the fraction done, about a hundred times.
 
     Returns
     -------
@@ -131,8 +128,6 @@ def run(system, scenario, progress=None):
                 break
             controller.slave.doStep(t_k, n * h_p)
             j += n
-            if progress and k % max(1, n_plant // N // 100) == 0:
-                progress(j / n_plant)
     except Exception as error:  # fmpy raises FMICallException when a doStep fails
         diverged_at = t0 + j * h_p
         reason = f"doStep failed ({error}){_last(plant, controller)}"
@@ -146,13 +141,15 @@ def run(system, scenario, progress=None):
 
 
 def set_point(controller, parameters):
-    """q* = (q_ref1, q_ref2) from the scenario's parameters, else the controller FMU's defaults."""
-    return [float(parameters.get(n, controller.variables[n].start)) for n in ("q_ref1", "q_ref2")]
+    """q* = (q_ref1, q_ref2) from the scenario's parameters, else the controller FMU's defaults (None if absent)."""
+    names = ("q_ref1", "q_ref2")
+    if not all(n in parameters or n in controller.variables for n in names):
+        return None
+    return [float(parameters.get(n, controller.variables[n].start if n in controller.variables else 0.0))
+            for n in names]
 
 
 def _last(*instances):
     messages = [m for inst in instances for m in inst.messages[-1:]]
     return f": {messages[-1]}" if messages else ""
 
-
-__all__ = ["run", "FmuError"]

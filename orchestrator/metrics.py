@@ -55,11 +55,11 @@ def settling_time(t, error, band):
 
 
 def compute(results, q_ref):
-    """The metrics dict of a :class:`~orchestrator.results.Results` for set point ``q_ref``."""
+    """The metrics dict of a :class:`~orchestrator.results.Results` for set point ``q_ref`` (None: no link metrics)."""
     table = results.table
     t = table["time"].to_numpy()
     out = {}
-    for i, target in enumerate(q_ref, start=1):
+    for i, target in enumerate(q_ref or (), start=1):
         q = table[f"plant.q_l{i}"].to_numpy()
         error = q - target
         step = abs(target - q[0]) or 1.0

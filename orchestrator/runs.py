@@ -31,10 +31,10 @@ def saturation_bounds(scenario):
                                         if k in fields}))
 
 
-def run(scenario, out_dir, fmu_dir="build/fmus", figures=True, progress=None):
+def run(scenario, out_dir, fmu_dir="build/fmus", figures=True):
     """Run one scenario; write ``<name>.csv``, ``<name>.json`` and its figures; return (Results, metrics)."""
     with open_system(scenario, fmu_dir) as system:
-        res = master.run(system, scenario, progress)
+        res = master.run(system, scenario)
     res.info["metrics"] = metrics.compute(res, res.info["q_ref"])
     res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
     out_dir = results.ensure_folder(out_dir)
@@ -69,8 +69,9 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print):
 
     out_dir = results.ensure_folder(out_dir)
     points = expand(scenario)
-    for _, point in points:
-        fmu_files(point, fmu_dir)  # build once, before the workers start
+    distinct = {(p.plant.fmu, p.controller.fmu, p.fmi_version): p for _, p in points}
+    for point in distinct.values():
+        fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start
     done, pending = {}, []
     for values, point in points:
         finished = _finished(point, out_dir, fmu_dir)
