@@ -12,8 +12,6 @@ from pythonfmu import Fmi2Variability as Variability  # noqa: F401
 from pythonfmu import Real, String  # noqa: F401
 from pythonfmu.enums import Fmi2Status as Status  # noqa: F401
 
-FMI_VERSION = 2
-
 
 class Float(Real):
     """A Real variable that writes its ``unit``, and its start value as the shortest exact repr."""
@@ -34,6 +32,10 @@ class Float(Real):
 
 def declare_time(slave):
     """FMI 2.0 has no independent variable to declare."""
+
+
+def step_done(slave, current_time, step_size):
+    """Nothing to record after a step in FMI 2.0."""
 
 
 def model_description(slave, units, to_xml):

@@ -10,8 +10,6 @@ from pythonfmu3 import Fmi3Variability as Variability  # noqa: F401
 from pythonfmu3 import Float64, String, Unit  # noqa: F401
 from pythonfmu3.enums import Fmi3Status as Status  # noqa: F401
 
-FMI_VERSION = 3
-
 
 class Float(Float64):
     """A Float64 variable that writes its start value as the shortest exact repr."""
@@ -29,6 +27,11 @@ class Float(Float64):
 def declare_time(slave):
     """FMI 3.0 requires the independent variable: ``time``, the end of the last step."""
     slave.declare("time", Causality.independent, "s", "Simulation time at the end of the last step", start=0.0)
+
+
+def step_done(slave, current_time, step_size):
+    """Advance the independent variable to the end of the step."""
+    slave.time = current_time + step_size
 
 
 def model_description(slave, units, to_xml):

@@ -92,8 +92,7 @@ class GlueSlave(fmi.Slave):
         except Exception as error:  # see the module docstring
             self.log(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
             return False
-        if fmi.FMI_VERSION == 3:
-            self.time = current_time + step_size
+        fmi.step_done(self, current_time, step_size)
         return True
 
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
@@ -142,8 +141,7 @@ class ControllerSlave(GlueSlave):
             self.declare(name, Causality.input, unit, f"Measured {name}, from the plant output of that name",
                          start=0.0)
         self.x_c = [0.0] * len(law.STATES)
-        self.state_attributes += ["x_c", "_P_values"]
-        self._P_values = {}
+        self.state_attributes.append("x_c")
         for i in (0, 1):
             self.declare(f"i_m{i + 1}", Causality.output, "A",
                          f"Motor {i + 1} current command", getter=lambda i=i: self.command()[i])
@@ -163,7 +161,6 @@ class ControllerSlave(GlueSlave):
 
     def configure(self):
         self._P = self.build_parameters(self.law.Parameters)
-        self._P_values = dataclasses.asdict(self._P)
         if self.law.STATES:
             if self.observer_method not in ("rk4", "euler"):
                 raise ParameterError(f"observer_method = {self.observer_method!r} must be 'rk4' or 'euler'")
@@ -171,8 +168,7 @@ class ControllerSlave(GlueSlave):
                 raise ParameterError(f"max_step = {self.max_step!r} must be > 0")
 
     def after_state_restored(self):
-        if self._P_values:
-            self._P = self.law.Parameters(**self._P_values)
+        self._P = self.build_parameters(self.law.Parameters)
 
     def advance(self, current_time, step_size):
         if not self.law.STATES:
