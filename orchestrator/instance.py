@@ -125,45 +125,32 @@ class FmuInstance:
         if errors:
             raise FmuError(f"{self.name}: initialisation failed: {errors[-1]}")
 
-    def real_reader(self, names):
-        """A fast ``() -> list`` reading these Real variables (preallocated ctypes buffers)."""
+    def _real_call(self, names, fmi2_function, fmi3_function):
+        """A no-argument call of a Real get/set function over preallocated ctypes buffers, and its values."""
         refs = self.refs(names)
         vr = (fmi2ValueReference * len(refs))(*refs)
         value = (fmi2Real * len(refs))()
-        component, n = self.slave.component, len(refs)
-        if self.fmi3:
-            get3 = self.slave.fmi3GetFloat64
+        fn = getattr(self.slave, fmi3_function if self.fmi3 else fmi2_function)
+        args = (self.slave.component, vr, len(refs), value) + ((len(refs),) if self.fmi3 else ())
+        return (lambda: fn(*args)), value
 
-            def read():
-                get3(component, vr, n, value, n)
-                return list(value)
-        else:
-            get = self.slave.fmi2GetReal
+    def real_reader(self, names):
+        """A fast ``() -> list`` reading these Real variables."""
+        call, value = self._real_call(names, "fmi2GetReal", "fmi3GetFloat64")
 
-            def read():
-                get(component, vr, n, value)
-                return list(value)
+        def read():
+            call()
+            return list(value)
 
         return read
 
     def real_writer(self, names):
         """A fast ``(values) -> None`` setting these Real variables."""
-        refs = self.refs(names)
-        vr = (fmi2ValueReference * len(refs))(*refs)
-        value = (fmi2Real * len(refs))()
-        component, n = self.slave.component, len(refs)
-        if self.fmi3:
-            put3 = self.slave.fmi3SetFloat64
+        call, value = self._real_call(names, "fmi2SetReal", "fmi3SetFloat64")
 
-            def write(values):
-                value[:] = values
-                put3(component, vr, n, value, n)
-        else:
-            put = self.slave.fmi2SetReal
-
-            def write(values):
-                value[:] = values
-                put(component, vr, n, value)
+        def write(values):
+            value[:] = values
+            call()
 
         return write
 
