@@ -19,6 +19,7 @@ from pathlib import Path
 from fmus.controller import sat_pbc
 from fmus.numerics import dopri5_integrate, rk4_integrate
 from fmus.plant import flexjoint
+from orchestrator.models import controller_law
 from orchestrator.reference import simulate
 from orchestrator.scenario import load
 
@@ -41,8 +42,7 @@ def cli_run():
 def in_process(scenario):
     """Gauss-Seidel at 1 ms on the plain equation functions: no FMI, no ctypes."""
     P = flexjoint.PlantParameters()
-    law_P = sat_pbc.Parameters(**{k: v for k, v in scenario.controller.parameters.items()
-                                  if k in sat_pbc.Parameters.__dataclass_fields__})
+    _, law_P = controller_law(scenario)
     h, steps = scenario.controller.step, int(round(scenario.stop_time / scenario.controller.step))
     x, x_c, h_next = [0.0] * 8, [0.0] * 4, h
     started = time.perf_counter()
@@ -65,8 +65,7 @@ def libcosim(scenario):
 
 
 def reference(scenario):
-    law_P = sat_pbc.Parameters(**{k: v for k, v in scenario.controller.parameters.items()
-                                  if k in sat_pbc.Parameters.__dataclass_fields__})
+    _, law_P = controller_law(scenario)
     started = time.perf_counter()
     simulate(sat_pbc, law_P, flexjoint.PlantParameters(), scenario.stop_time, output_step=1e-3)
     return time.perf_counter() - started

@@ -26,7 +26,7 @@ from scipy.linalg import expm
 from fmus.plant import flexjoint
 
 from . import linearization
-from .models import LAWS
+from .models import LAWS, controller_law
 from .reference import measurements
 from .scenario import ScenarioError
 
@@ -45,10 +45,8 @@ def loop_parameters(scenario):
     if model not in LAWS or scenario.plant.fmu != "FlexJointPlant":
         raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (FlexJointPlant and "
                              f"one of {', '.join(LAWS)}), got {scenario.plant.fmu!r} and {model!r}"])
-    law = LAWS[model]
-    fields = {f for f in law.Parameters.__dataclass_fields__}
+    law, law_P = controller_law(scenario)
     c_params = scenario.controller.parameters
-    law_P = law.Parameters(**{k: float(v) for k, v in c_params.items() if k in fields})
     plant_fields = set(flexjoint.PlantParameters.__dataclass_fields__)
     plant_P = flexjoint.PlantParameters(**{k: float(v) for k, v in scenario.plant.parameters.items()
                                            if k in plant_fields})

@@ -9,7 +9,7 @@ import pandas as pd
 
 from . import master, metrics, plots, results
 from .build import built_digest
-from .models import LAWS
+from .models import controller_law
 from .scenario import expand, validate
 from .system import fmu_files, open_system
 
@@ -23,12 +23,8 @@ def spec_hash(scenario, fmu_dir):
 
 def saturation_bounds(scenario):
     """|u_i| bounds of a saturated flexcosim controller, for the plots (None otherwise)."""
-    law = LAWS.get(scenario.controller.fmu)
-    if law is None or not hasattr(law, "bounds"):
-        return None
-    fields = law.Parameters.__dataclass_fields__
-    return law.bounds(law.Parameters(**{k: float(v) for k, v in scenario.controller.parameters.items()
-                                        if k in fields}))
+    law, law_P = controller_law(scenario)
+    return law.bounds(law_P) if hasattr(law, "bounds") else None
 
 
 def run(scenario, out_dir, fmu_dir="build/fmus", figures=True):
