@@ -26,7 +26,7 @@ from scipy.linalg import expm
 from fmus.plant import flexjoint
 
 from . import linearization
-from .models import LAWS, controller_law
+from .models import LAWS, PLANT, controller_law
 from .reference import measurements
 from .scenario import ScenarioError
 
@@ -42,7 +42,7 @@ def _split(parameters, fields, skip):
 def loop_parameters(scenario):
     """``(law, law_P, plant_P, observer_method, max_step)`` from a scenario with flexcosim models."""
     model = scenario.controller.fmu
-    if model not in LAWS or scenario.plant.fmu != "FlexJointPlant":
+    if model not in LAWS or scenario.plant.fmu != PLANT:
         raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (FlexJointPlant and "
                              f"one of {', '.join(LAWS)}), got {scenario.plant.fmu!r} and {model!r}"])
     law, law_P = controller_law(scenario)
@@ -182,14 +182,16 @@ def max_stable_step(radius_of, scan=SCAN, rtol=1e-6):
     return float(lo)
 
 
-def analyze(scenario):
-    """The JSON-ready analysis of a scenario: conditions, eigenvalues, sampled-data stability."""
+def analyze(scenario, scan=True):
+    """The JSON-ready analysis of a scenario: conditions, eigenvalues, sampled-data stability.
+
+    ``scan=False`` skips the search for ``max_stable_step`` (it is then None).
+    """
     law, law_P, plant_P, method, max_step = loop_parameters(scenario)
     plant, controller = linear_models(law, law_P, plant_P)
     drop = decoupled(controller)
     reduced = reduce(controller, drop)
     eig = np.linalg.eigvals(continuous_loop(plant, controller))
-    eig_coupled = np.linalg.eigvals(continuous_loop(plant, reduced))
     algorithm, delay, h = scenario.algorithm, scenario.delay_steps, scenario.controller.step
 
     def radius_of(step):
@@ -201,9 +203,9 @@ def analyze(scenario):
     return dict(
         model=scenario.controller.fmu, conditions=conditions,
         eigenvalues=[[float(e.real), float(e.imag)] for e in eig[order]],
-        hurwitz=bool(np.all(eig_coupled.real < 0)),
+        hurwitz=linearization.is_hurwitz(continuous_loop(plant, reduced)),
         decoupled_states=[law.STATES[i] for i in drop],
         controller_step=h, observer_method=method, max_step=max_step, algorithm=algorithm, delay_steps=delay,
-        spectral_radius=radius_of(h), max_stable_step=max_stable_step(radius_of),
+        spectral_radius=radius_of(h), max_stable_step=max_stable_step(radius_of) if scan else None,
         scanned_steps=[SCAN[0], SCAN[1]],
     )

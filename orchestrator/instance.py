@@ -164,10 +164,6 @@ class FmuInstance:
         setter = self.slave.setFloat64 if self.fmi3 else self.slave.setReal
         self._call("setReal", setter, self.refs(names), list(values))
 
-    def get_string(self, name):
-        value = self._call("getString", self.slave.getString, self.refs([name]))[0]
-        return value.decode() if isinstance(value, bytes) else value
-
     def step(self, time, step_size):
         """One ``doStep`` from ``time`` over ``step_size``."""
         self._call(f"doStep at t = {time:.9g}", self.slave.doStep, time, step_size)

@@ -7,16 +7,19 @@ from .scenario import expand
 
 def compare(study, summary):
     """One row per run: the swept values, the predicted spectral radius and both verdicts."""
-    rows = []
+    rows, limits_by_group = [], {}
     observed = summary.set_index("run")
     for values, point in expand(study):
-        result = analysis.analyze(point)
+        result = analysis.analyze(point, scan=False)
+        group = (point.controller.fmu, result["observer_method"])
+        if group not in limits_by_group:  # the same for every step of a group: scan once
+            limits_by_group[group] = analysis.analyze(point)["max_stable_step"]
         run = observed.loc[point.name]
         rows.append(dict(run=point.name, controller=point.controller.fmu, observer_method=result["observer_method"],
                          step=point.controller.step, spectral_radius=result["spectral_radius"],
                          predicted_stable=result["spectral_radius"] < 1.0, converging=bool(run["converging"]),
                          activity_ratio=run["activity_ratio"], final_error_l1=run["final_error_l1"],
-                         final_error_l2=run["final_error_l2"], max_stable_step=result["max_stable_step"]))
+                         final_error_l2=run["final_error_l2"], max_stable_step=limits_by_group[group]))
     table = pd.DataFrame(rows)
     table["agree"] = table["predicted_stable"] == table["converging"]
     return table
