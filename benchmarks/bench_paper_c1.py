@@ -19,9 +19,9 @@ from pathlib import Path
 from fmus.controller import sat_pbc
 from fmus.numerics import dopri5_integrate, rk4_integrate
 from fmus.plant import flexjoint
-from orchestrator.models import controller_law
-from orchestrator.reference import simulate
-from orchestrator.scenario import load
+from orchestrator.registry import controller_law
+from orchestrator.analysis.reference import simulate
+from orchestrator.cosim.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper_c1.toml"
@@ -55,7 +55,7 @@ def in_process(scenario):
 
 
 def libcosim(scenario):
-    from orchestrator import export, osp_run
+    from orchestrator.interop import export, osp_run
 
     with tempfile.TemporaryDirectory() as out:
         xml = export.osp(scenario, out, ROOT / "build" / "fmus")

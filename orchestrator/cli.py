@@ -8,20 +8,20 @@ FMUS = "build/fmus"
 
 
 def _scenario(args):
-    from .scenario import load
+    from .cosim.scenario import load
 
     return load(args.scenario, args.set)
 
 
 def _build(args):
-    from .build import build_all
+    from .fmu.build import build_all
 
     build_all(args.out, force=args.force, log=print, fmi=args.fmi)
 
 
 def _list(args):
-    from . import catalog
-    from .build import build_all
+    from .fmu import catalog
+    from .fmu.build import build_all
 
     paths = build_all(args.fmus)
     if args.markdown:
@@ -35,7 +35,7 @@ def _list(args):
 
 
 def _run(args):
-    from .runs import run
+    from .experiments.runs import run
 
     scenario = _scenario(args)
     res, m = run(scenario, args.out, args.fmus)
@@ -47,14 +47,14 @@ def _run(args):
 
 
 def _sweep(args):
-    from .runs import sweep
+    from .experiments.runs import sweep
 
     summary = sweep(_scenario(args), args.out, args.fmus, args.jobs)
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
 
 
 def _analyze(args):
-    from .analysis import analyze
+    from .analysis.sampled_data import analyze
 
     result = analyze(_scenario(args))
     if args.json:
@@ -74,7 +74,7 @@ def _analyze(args):
 
 
 def _export(args):
-    from . import export
+    from .interop import export
 
     scenario = _scenario(args)
     path = (export.osp if args.format == "osp" else export.ssp)(scenario, args.out, args.fmus)
@@ -83,14 +83,14 @@ def _export(args):
 
 
 def _crosscheck(args):
-    from .crosscheck import write
+    from .interop.crosscheck import write
 
     for model, folder in write(args.out, args.fmus).items():
         print(f"{model:15s} {folder}")
 
 
 def _paper(args):
-    from .paper import paper
+    from .experiments.paper import paper
 
     report = paper(args.out, args.fmus, args.jobs, args.scenarios)
     print(f"report: {report}")

@@ -1,7 +1,7 @@
 """Shared fixtures: the four FMUs, built once per test session into a temporary folder."""
 import pytest
 
-from orchestrator.build import build_all
+from orchestrator.fmu.build import build_all
 
 
 @pytest.fixture(scope="session")
@@ -19,9 +19,9 @@ def fmu_dir(fmu_paths):
 @pytest.fixture(scope="session")
 def cosim(fmu_dir):
     """Run a scenario dict through the master: ``cosim(raw) -> Results``."""
-    from orchestrator import master
-    from orchestrator.scenario import validate
-    from orchestrator.system import open_system
+    from orchestrator.cosim import master
+    from orchestrator.cosim.scenario import validate
+    from orchestrator.cosim.system import open_system
 
     def run(raw):
         scenario = validate(raw, "test.toml")

@@ -7,8 +7,10 @@ from conftest import scenario
 from fmus.controller import pi_pbc, sat_int_pbc, sat_pbc
 from fmus.numerics import rk4_integrate
 from fmus.plant.flexjoint import PlantParameters
-from orchestrator import analysis, linearization, metrics
-from orchestrator.scenario import validate
+from orchestrator.analysis import linearization
+from orchestrator.analysis import sampled_data as analysis
+from orchestrator.experiments import metrics
+from orchestrator.cosim.scenario import validate
 
 PLANT = PlantParameters()
 KEYS = {"conditions", "eigenvalues", "hurwitz", "spectral_radius", "max_stable_step"}

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from fmus.controller import sat_pbc
-from orchestrator.build import MODELS, BuildError, build_all, built_digest, default_sources
-from orchestrator.instance import FmuInstance
+from orchestrator.fmu.build import MODELS, BuildError, build_all, built_digest, default_sources
+from orchestrator.cosim.instance import FmuInstance
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,7 +102,7 @@ def test_build_works_from_an_installed_wheel(tmp_path):
     with zipfile.ZipFile(wheel) as z:
         z.extractall(site)
     out = tmp_path / "out"
-    code = ("import sys; sys.path[:0] = [sys.argv[1]]; import orchestrator.build as b; "
+    code = ("import sys; sys.path[:0] = [sys.argv[1]]; import orchestrator.fmu.build as b; "
             "assert b.default_sources().is_relative_to(sys.argv[1]); b.build_all(sys.argv[2], log=print)")
     done = subprocess.run([sys.executable, "-c", code, str(site), str(out)], cwd=tmp_path,
                           capture_output=True, text=True)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import results
+from orchestrator.cosim import results
 
 ROOT = Path(__file__).resolve().parents[1]
 C1 = str(ROOT / "scenarios" / "paper_c1.toml")

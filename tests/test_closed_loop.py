@@ -6,8 +6,8 @@ from fmus.controller import pi_pbc, sat_int_pbc, sat_pbc
 from fmus.plant import flexjoint
 from fmus.plant.flexjoint import PlantParameters
 from helpers import gradient
-from orchestrator import linearization
-from orchestrator.reference import closed_loop_rhs, measurements, simulate
+from orchestrator.analysis import linearization
+from orchestrator.analysis.reference import closed_loop_rhs, measurements, simulate
 
 PLANT = PlantParameters()
 LOOPS = {

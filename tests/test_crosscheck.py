@@ -3,8 +3,8 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
-from orchestrator import crosscheck
-from orchestrator.build import MODELS
+from orchestrator.interop import crosscheck
+from orchestrator.fmu.build import MODELS
 
 
 @pytest.fixture(scope="module")

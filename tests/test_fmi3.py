@@ -9,8 +9,8 @@ import pytest
 from fmpy.validation import validate_fmu
 
 from conftest import scenario
-from orchestrator.build import MODELS
-from orchestrator.instance import FmuInstance
+from orchestrator.fmu.build import MODELS
+from orchestrator.cosim.instance import FmuInstance
 
 UNITLESS = {"sigma1", "sigma2", "observer_method"}
 
@@ -50,9 +50,9 @@ def test_fmi3_and_fmi2_bundle_the_same_equation_files(fmu3_root, fmu_paths, mode
 
 @pytest.mark.parametrize("controller", ["SatPbc", "SatIntPbc", "PiPbc"])
 def test_fmi3_reproduces_the_fmi2_trajectories(cosim, fmu3_root, controller):
-    from orchestrator import master
-    from orchestrator.scenario import validate
-    from orchestrator.system import open_system
+    from orchestrator.cosim import master
+    from orchestrator.cosim.scenario import validate
+    from orchestrator.cosim.system import open_system
 
     raw = scenario(controller, h_c=0.01, stop=2.0)
     two = cosim(raw)

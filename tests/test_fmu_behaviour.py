@@ -7,7 +7,7 @@ import pytest
 from fmus.controller import pi_pbc, sat_int_pbc, sat_pbc
 from fmus.numerics import dopri5_integrate, euler_step, rk4_integrate
 from fmus.plant import flexjoint
-from orchestrator.instance import FmuError, FmuInstance
+from orchestrator.cosim.instance import FmuError, FmuInstance
 
 Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
 DQ = ["dq_l1", "dq_l2", "dq_m1", "dq_m2"]

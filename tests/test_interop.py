@@ -7,10 +7,11 @@ import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
 
-from orchestrator import export, master, osp_run
-from orchestrator.instance import FmuInstance
-from orchestrator.scenario import load
-from orchestrator.system import open_system
+from orchestrator.cosim import master
+from orchestrator.interop import export, osp_run
+from orchestrator.cosim.instance import FmuInstance
+from orchestrator.cosim.scenario import load
+from orchestrator.cosim.system import open_system
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 Q = ["q_l1", "q_l2", "q_m1", "q_m2"]

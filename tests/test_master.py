@@ -5,8 +5,8 @@ import pytest
 from conftest import scenario
 from fmus.controller import pi_pbc, sat_pbc
 from fmus.plant.flexjoint import PlantParameters
-from orchestrator import results
-from orchestrator.reference import simulate
+from orchestrator.cosim import results
+from orchestrator.analysis.reference import simulate
 
 Q = ["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]
 XC = ["controller.x_cl1", "controller.x_cl2", "controller.x_cm1", "controller.x_cm2"]
@@ -123,7 +123,7 @@ def test_explicit_connections_match_the_by_name_default(cosim):
     ([{"from": "plant.q_l1", "to": "plant.i_m1"}], "stays inside one FMU"),
 ])
 def test_bad_connections_are_named(cosim, connections, message):
-    from orchestrator.scenario import ScenarioError
+    from orchestrator.cosim.scenario import ScenarioError
 
     raw = dict(scenario(stop=0.1), connections=connections)
     with pytest.raises(ScenarioError, match=message.replace(".", "\\.").replace("(", "\\(")):

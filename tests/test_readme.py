@@ -1,7 +1,7 @@
 """The README stays true: its variable tables are those of the built FMUs, its commands those of CI."""
 from pathlib import Path
 
-from orchestrator import catalog
+from orchestrator.fmu import catalog
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.scenario import ScenarioError, expand, load, parse_assignment, validate
+from orchestrator.cosim.scenario import ScenarioError, expand, load, parse_assignment, validate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 BASE = {"name": "t", "stop_time": 1.0, "plant": {"fmu": "FlexJointPlant", "step": 0.001},

@@ -2,8 +2,8 @@
 import pandas as pd
 
 from conftest import scenario
-from orchestrator import runs
-from orchestrator.scenario import validate
+from orchestrator.experiments import runs
+from orchestrator.cosim.scenario import validate
 
 
 def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):

@@ -48,7 +48,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from .errors import FlexcosimError
+from ..errors import FlexcosimError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _ROLES = ("plant", "controller")

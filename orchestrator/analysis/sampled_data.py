@@ -26,9 +26,9 @@ from scipy.linalg import expm
 from fmus.plant import flexjoint
 
 from . import linearization
-from .models import LAWS, PLANT, controller_law
+from ..registry import LAWS, PLANT, controller_law
 from .reference import measurements
-from .scenario import ScenarioError
+from ..cosim.scenario import ScenarioError
 
 SCAN = (1e-4, 2.0, 400)  # smallest, largest controller step [s], grid points
 _PLANT_EXTRA = ("_0", "rtol", "atol")

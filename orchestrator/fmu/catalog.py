@@ -1,5 +1,5 @@
 """What each FMU declares: its variables with causality, unit, start value and description."""
-from .instance import read_description
+from ..cosim.instance import read_description
 
 COLUMNS = ("name", "causality", "unit", "start", "description")
 

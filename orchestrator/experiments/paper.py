@@ -3,10 +3,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import analysis, runs, study
-from .errors import FlexcosimError
-from .results import _atomic_write, ensure_folder
-from .scenario import apply, load, validate
+from . import runs, study
+from ..analysis import sampled_data as analysis
+from ..errors import FlexcosimError
+from ..cosim.results import _atomic_write, ensure_folder
+from ..cosim.scenario import apply, load, validate
 
 EXPERIMENTS = ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc")
 STUDY = "step_study"
@@ -16,7 +17,7 @@ _SHOWN = ("final_error_l1", "final_error_l2", "overshoot_l2", "settling_time_l2"
 
 def default_scenarios():
     """The checkout's ``scenarios/`` folder."""
-    return Path(__file__).resolve().parent.parent / "scenarios"
+    return Path(__file__).resolve().parents[2] / "scenarios"
 
 
 def _markdown(frame, floatfmt=".4g"):

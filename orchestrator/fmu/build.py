@@ -21,7 +21,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .errors import FlexcosimError
+from ..errors import FlexcosimError
 
 #: model name -> (module inside ``fmus``, one-line description)
 MODELS = {

@@ -1,7 +1,7 @@
 """From a validated scenario to connected FMU instances: the plant and one controller."""
 import dataclasses
 
-from .build import MODELS, build_all
+from ..fmu.build import MODELS, build_all
 from .instance import FmuError, FmuInstance
 from .scenario import ScenarioError
 

@@ -1,8 +1,8 @@
 """The sampling study: observed convergence of each swept run against the sampled-data prediction."""
 import pandas as pd
 
-from . import analysis
-from .scenario import expand
+from ..analysis import sampled_data as analysis
+from ..cosim.scenario import expand
 
 
 def compare(study, summary):

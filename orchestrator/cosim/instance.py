@@ -7,7 +7,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 from fmpy.simulation import instantiate_fmu
 
-from .errors import FlexcosimError
+from ..errors import FlexcosimError
 
 
 class FmuError(FlexcosimError):

@@ -12,9 +12,9 @@ import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
-from .errors import FlexcosimError
-from .results import ensure_folder
-from .system import ROLES, open_system
+from ..errors import FlexcosimError
+from ..cosim.results import ensure_folder
+from ..cosim.system import ROLES, open_system
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"

@@ -7,7 +7,7 @@ t, as in flexcosim's table.
 """
 import pandas as pd
 
-from .errors import FlexcosimError
+from ..errors import FlexcosimError
 
 
 def run(xml_path, stop_time, base_step, variables):

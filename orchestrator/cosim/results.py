@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .errors import FlexcosimError
+from ..errors import FlexcosimError
 
 
 @dataclasses.dataclass

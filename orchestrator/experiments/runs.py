@@ -7,11 +7,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import master, metrics, plots, results
-from .build import built_digest
-from .models import controller_law
-from .scenario import expand, validate
-from .system import fmu_files, open_system
+from . import metrics, plots
+from ..cosim import master, results
+from ..fmu.build import built_digest
+from ..registry import controller_law
+from ..cosim.scenario import expand, validate
+from ..cosim.system import fmu_files, open_system
 
 
 def spec_hash(scenario, fmu_dir):

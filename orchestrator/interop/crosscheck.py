@@ -19,10 +19,10 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from .build import build_all
-from .models import LAWS
-from .reference import measurements
-from .results import _atomic_write, ensure_folder
+from ..fmu.build import build_all
+from ..registry import LAWS
+from ..analysis.reference import measurements
+from ..cosim.results import _atomic_write, ensure_folder
 from fmus.plant import flexjoint
 
 OPTIONS = dict(StartTime=0.0, StopTime=10.0, StepSize=0.01, RelTol=1e-6)
