@@ -17,8 +17,8 @@ import copy
 import dataclasses
 
 from . import fmi_backend as fmi
+from .controller import interface
 from .numerics import euler_step, rk4_integrate
-from .parameters import ParameterError
 
 Causality, Status = fmi.Causality, fmi.Status
 
@@ -34,6 +34,8 @@ class GlueSlave(fmi.Slave):
         self.state_attributes = []
         self._units = []
         self.failure = ""
+        self._cache_key, self._cache = None, None
+        self._revision = 0  # bumped whenever the internal state changes, for :meth:`cached`
         fmi.declare_time(self)
 
     def declare(self, name, causality, unit, description, getter=None, start=None):
@@ -59,15 +61,32 @@ class GlueSlave(fmi.Slave):
                        description=description)
         )
 
-    def declare_parameters(self, parameter_class):
-        """Register every field of a parameter dataclass as a fixed parameter."""
-        for f in dataclasses.fields(parameter_class):
-            self.declare(f.name, Causality.parameter, f.metadata["unit"],
-                         f.metadata["description"], start=f.default)
+    def declare_parameters(self, *parameter_classes):
+        """Register every field of parameter dataclasses as a fixed parameter (String for a choice)."""
+        for parameter_class in parameter_classes:
+            for f in dataclasses.fields(parameter_class):
+                if isinstance(f.default, str):
+                    self.declare_string(f.name, f.metadata["description"], f.default)
+                else:
+                    self.declare(f.name, Causality.parameter, f.metadata["unit"], f.metadata["description"],
+                                 start=f.default)
+
+    def declare_signals(self, signals, causality, getter=None):
+        """Register signals (:class:`fmus.signals.Signal`); outputs read ``getter(k)`` for the k-th."""
+        for k, signal in enumerate(signals):
+            read = None if getter is None else (lambda k=k: getter(k))
+            self.declare(signal.name, causality, signal.unit, signal.description, getter=read,
+                         start=None if read else 0.0)
 
     def build_parameters(self, parameter_class):
         """The parameter dataclass from the current values; a bad value raises ParameterError."""
         return parameter_class(**{f.name: getattr(self, f.name) for f in dataclasses.fields(parameter_class)})
+
+    def cached(self, key, compute):
+        """``compute()``, recomputed only when ``key`` changes: each output is computed once per state change."""
+        if key != self._cache_key:
+            self._cache_key, self._cache = key, compute()
+        return self._cache
 
     def configure(self):
         """Validate parameters and set up the internal state (subclasses); may raise ParameterError."""
@@ -77,6 +96,7 @@ class GlueSlave(fmi.Slave):
         raise NotImplementedError
 
     def exit_initialization_mode(self):
+        self._revision += 1
         try:
             self.configure()
         except Exception as error:  # see the module docstring
@@ -89,6 +109,7 @@ class GlueSlave(fmi.Slave):
             return False
         try:
             self.advance(current_time, step_size)
+            self._revision += 1
         except Exception as error:  # see the module docstring
             self.log(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
             return False
@@ -104,6 +125,7 @@ class GlueSlave(fmi.Slave):
     def _set_fmu_state(self, state):
         for name, value in state.items():
             setattr(self, name, copy.deepcopy(value))
+        self._revision += 1
         try:
             self.after_state_restored()
         except Exception as error:  # see the module docstring
@@ -117,9 +139,10 @@ class GlueSlave(fmi.Slave):
 class ControllerSlave(GlueSlave):
     """A controller FMU around a law module of :mod:`fmus.controller`.
 
-    Outputs are computed from the current inputs and states whenever they
-    are read (direct feedthrough). ``do_step`` advances the states over the
-    step with the inputs held, as ``observer_method`` says.
+    Outputs are computed from the current inputs and states when they are
+    read (direct feedthrough), once per change of either. ``do_step``
+    advances the states over the step with the inputs held, as
+    ``observer_method`` says.
     """
 
     law = None  # the law module, set by each FMU class
@@ -127,45 +150,24 @@ class ControllerSlave(GlueSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         law = self.law
-        self.declare_parameters(law.Parameters)
+        self.declare_parameters(*interface.fmu_parameters(law))
         self._P = law.Parameters()
-        if law.STATES:
-            self.declare_string(
-                "observer_method",
-                "How the controller states advance over a step: 'rk4' (the ODE with inputs held)"
-                " or 'euler' (one explicit Euler update, as a digital controller)", "rk4")
-            self.declare("max_step", Causality.parameter, "s",
-                         "Longest RK4 sub-step of observer_method 'rk4'", start=1e-3)
-        for name in law.INPUTS:
-            unit = "rad/s" if name.startswith("dq") else "rad"
-            self.declare(name, Causality.input, unit, f"Measured {name}, from the plant output of that name",
-                         start=0.0)
+        self.declare_signals(law.INPUT_SIGNALS, Causality.input)
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes.append("x_c")
-        for i in (0, 1):
-            self.declare(f"i_m{i + 1}", Causality.output, "A",
-                         f"Motor {i + 1} current command", getter=lambda i=i: self.command()[i])
-        for k, name in enumerate(law.STATES):
-            unit = "rad" if name.startswith("x_c") else ""
-            self.declare(name, Causality.output, unit, f"Controller state {name}",
-                         getter=lambda k=k: self.x_c[k])
-        self.declare("H_c", Causality.output, "J",
-                     "Controller part of the closed-loop storage (see README)",
-                     getter=lambda: self.law.storage(self._P, self.x_c, self.measurements()))
+        self.declare_signals(interface.output_signals(law), Causality.output, getter=lambda k: self.outputs()[k])
 
     def measurements(self):
         return [getattr(self, name) for name in self.law.INPUTS]
 
-    def command(self):
-        return self.law.control(self._P, self.x_c, self.measurements())
+    def outputs(self):
+        y = self.measurements()
+        return self.cached((self._revision, *y), lambda: interface.outputs(self.law, self._P, self.x_c, y))
 
     def configure(self):
         self._P = self.build_parameters(self.law.Parameters)
-        if self.law.STATES:
-            if self.observer_method not in ("rk4", "euler"):
-                raise ParameterError(f"observer_method = {self.observer_method!r} must be 'rk4' or 'euler'")
-            if not self.max_step > 0.0:
-                raise ParameterError(f"max_step = {self.max_step!r} must be > 0")
+        for options in interface.options(self.law):
+            self.build_parameters(options)
 
     def after_state_restored(self):
         self._P = self.build_parameters(self.law.Parameters)

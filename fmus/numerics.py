@@ -4,7 +4,10 @@ The FMUs hold their inputs constant over a communication step (zero-order
 hold), so every integration here is of an autonomous right-hand side
 ``f(x) -> dx`` with ``x`` a list of floats.
 """
+import dataclasses
 import math
+
+from .parameters import param, require
 
 
 def _axpy(x, h, *terms):
@@ -52,6 +55,17 @@ _A = (
 )
 # Difference between the 5th- and the embedded 4th-order weights.
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
+
+
+@dataclasses.dataclass(frozen=True)
+class Tolerances:
+    """Local error tolerances of :func:`dopri5_integrate`."""
+
+    rtol: float = param(1e-10, "1", "Relative tolerance of the DOPRI5 integrator")
+    atol: float = param(1e-12, "1", "Absolute tolerance of the DOPRI5 integrator")
+
+    def __post_init__(self):
+        require(self, ("rtol", "atol"))
 
 
 class IntegrationError(ArithmeticError):

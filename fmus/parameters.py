@@ -9,12 +9,29 @@ import math
 
 
 class ParameterError(ValueError):
-    """A parameter value violates the model's assumptions."""
+    """A parameter value violates the model's assumptions.
+
+    ``names`` holds the parameters concerned, so that a caller can point at the
+    key that set them.
+    """
+
+    def __init__(self, message, names=()):
+        super().__init__(message)
+        self.names = tuple(names)
+
+    def __reduce__(self):  # survives the trip back from a worker process
+        return type(self), (str(self), self.names)
 
 
 def param(default, unit, description):
     """Declare a Real parameter field with its unit and description."""
     return dataclasses.field(default=default, metadata={"unit": unit, "description": description})
+
+
+def choice(default, choices, description):
+    """Declare a String parameter field that takes one of ``choices``."""
+    return dataclasses.field(default=default, metadata={"unit": "", "description": description,
+                                                        "choices": tuple(choices)})
 
 
 def describe(cls):
@@ -37,11 +54,20 @@ def require(obj, names, positive=True):
         ok = math.isfinite(value) and (value > 0.0 if positive else value >= 0.0)
         if not ok:
             bound = "> 0" if positive else ">= 0"
-            raise ParameterError(f"{type(obj).__name__}: {name} = {value!r} must be finite and {bound}")
+            raise ParameterError(f"{type(obj).__name__}: {name} = {value!r} must be finite and {bound}", (name,))
 
 
 def require_finite(obj, names):
     """Raise ParameterError unless every named field is a finite number."""
     for name in names:
         if not math.isfinite(getattr(obj, name)):
-            raise ParameterError(f"{type(obj).__name__}: {name} = {getattr(obj, name)!r} must be finite")
+            raise ParameterError(f"{type(obj).__name__}: {name} = {getattr(obj, name)!r} must be finite", (name,))
+
+
+def require_choices(obj):
+    """Raise ParameterError unless every :func:`choice` field holds one of its choices."""
+    for f in dataclasses.fields(obj):
+        choices = f.metadata.get("choices")
+        if choices and getattr(obj, f.name) not in choices:
+            allowed = " or ".join(repr(c) for c in choices)
+            raise ParameterError(f"{f.name} = {getattr(obj, f.name)!r} must be {allowed}", (f.name,))

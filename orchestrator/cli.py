@@ -7,10 +7,11 @@ from pathlib import Path
 FMUS = "build/fmus"
 
 
-def _scenario(args):
+def _resolved(args):
+    from .cosim.resolve import resolve
     from .cosim.scenario import load
 
-    return load(args.scenario, args.set)
+    return resolve(load(args.scenario, args.set))
 
 
 def _build(args):
@@ -37,8 +38,7 @@ def _list(args):
 def _run(args):
     from .experiments.runs import run
 
-    scenario = _scenario(args)
-    res, m = run(scenario, args.out, args.fmus)
+    res, m = run(_resolved(args), args.out, args.fmus)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
           f"{Path(args.out) / (res.name + '.csv')}")
     for key, value in m.items():
@@ -49,14 +49,14 @@ def _run(args):
 def _sweep(args):
     from .experiments.runs import sweep
 
-    summary = sweep(_scenario(args), args.out, args.fmus, args.jobs)
+    summary = sweep(_resolved(args).scenario, args.out, args.fmus, args.jobs)
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
 
 
 def _analyze(args):
     from .analysis.sampled_data import analyze
 
-    result = analyze(_scenario(args))
+    result = analyze(_resolved(args))
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -76,10 +76,10 @@ def _analyze(args):
 def _export(args):
     from .interop import export
 
-    scenario = _scenario(args)
-    path = (export.osp if args.format == "osp" else export.ssp)(scenario, args.out, args.fmus)
+    resolved = _resolved(args)
+    path = (export.osp if args.format == "osp" else export.ssp)(resolved, args.out, args.fmus)
     print(f"{args.format}: {path}")
-    print(export.note(scenario))
+    print(export.note(resolved.scenario))
 
 
 def _crosscheck(args):

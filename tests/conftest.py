@@ -20,15 +20,22 @@ def fmu_dir(fmu_paths):
 def cosim(fmu_dir):
     """Run a scenario dict through the master: ``cosim(raw) -> Results``."""
     from orchestrator.cosim import master
-    from orchestrator.cosim.scenario import validate
     from orchestrator.cosim.system import open_system
 
     def run(raw):
-        scenario = validate(raw, "test.toml")
-        with open_system(scenario, fmu_dir) as system:
-            return master.run(system, scenario)
+        resolved = resolved_scenario(raw)
+        with open_system(resolved, fmu_dir) as system:
+            return master.run(system, resolved.scenario)
 
     return run
+
+
+def resolved_scenario(raw, source="test.toml"):
+    """A raw scenario dict, validated and resolved."""
+    from orchestrator.cosim.resolve import resolve
+    from orchestrator.cosim.scenario import validate
+
+    return resolve(validate(raw, source))
 
 
 def scenario(controller="SatPbc", h_c=0.001, h_p=0.001, stop=1.0, params=None, **master):

@@ -3,14 +3,13 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from conftest import scenario
+from conftest import resolved_scenario, scenario
 from fmus.controller import pi_pbc, sat_int_pbc, sat_pbc
 from fmus.numerics import rk4_integrate
 from fmus.plant.flexjoint import PlantParameters
 from orchestrator.analysis import linearization
 from orchestrator.analysis import sampled_data as analysis
 from orchestrator.experiments import metrics
-from orchestrator.cosim.scenario import validate
 
 PLANT = PlantParameters()
 KEYS = {"conditions", "eigenvalues", "hurwitz", "spectral_radius", "max_stable_step"}
@@ -18,7 +17,7 @@ KEYS = {"conditions", "eigenvalues", "hurwitz", "spectral_radius", "max_stable_s
 
 def analyze(controller="SatPbc", method="euler", **kw):
     params = {} if controller == "PiPbc" else {"observer_method": method}
-    return analysis.analyze(validate(scenario(controller, params=params, **kw), "t.toml"))
+    return analysis.analyze(resolved_scenario(scenario(controller, params=params, **kw), "t.toml"))
 
 
 @pytest.mark.parametrize("law", [sat_pbc, sat_int_pbc, pi_pbc])
@@ -64,7 +63,7 @@ def test_jacobi_equals_one_sample_of_delay_for_the_static_pi():
 def test_analysis_json_keys_and_c3_decoupled_modes():
     result = analyze()
     assert KEYS <= set(result) and result["hurwitz"] and 0 < result["max_stable_step"] < 1
-    c3 = analysis.analyze(validate(scenario(params={"alpha_l1": 0.0, "alpha_l2": 0.0, "alpha_m1": 1.2,
+    c3 = analysis.analyze(resolved_scenario(scenario(params={"alpha_l1": 0.0, "alpha_l2": 0.0, "alpha_m1": 1.2,
                                                     "alpha_m2": 1.2}), "t.toml"))
     assert c3["decoupled_states"] == ["x_cl1", "x_cl2"] and c3["hurwitz"]
     assert sum(1 for re, im in c3["eigenvalues"] if re == 0 and im == 0) >= 1
@@ -88,4 +87,6 @@ def test_cosimulation_stops_converging_where_the_analysis_predicts(cosim, contro
         res = cosim(raw)
         radius = analyze(controller, method, h_c=h_c)["spectral_radius"]
         assert (radius < 1.0) == stable
-        assert metrics.compute(res, res.info["q_ref"])["converging"] == stable, (controller, h_c)
+        resolved = resolved_scenario(raw)
+        assert metrics.compute(res, resolved.set_point, resolved.controller.model)["converging"] == stable, \
+            (controller, h_c)

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from fmus.controller import sat_pbc
-from orchestrator.fmu.build import MODELS, BuildError, build_all, built_digest, default_sources
+from orchestrator.registry import MODELS
+from orchestrator.fmu.build import BuildError, build_all, built_digest, default_sources
 from orchestrator.cosim.instance import FmuInstance
 
 ROOT = Path(__file__).resolve().parents[1]

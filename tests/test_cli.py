@@ -52,7 +52,7 @@ def test_list_shows_every_fmu_and_variable(fmu_dir):
     (["--set", "plant.step=-0.001"], "plant.step: must be > 0"),
     (["--set", "stop_time=0"], "stop_time: must be > 0"),
     (["--set", "stop_time"], "--set 'stop_time': expected KEY=VALUE"),
-    (["--set", "controller.parameters.alpha_11=0.5"], "has no variable 'alpha_11'; did you mean alpha_m1, alpha_l1"),
+    (["--set", "controller.parameters.alpha_11=0.5"], "SatPbc (controller) has no parameter 'alpha_11'; did you mean alpha_m1, alpha_l1"),
     (["--set", "controller.parameters.alpha_l1='big'"], "alpha_l1 is Real, got str"),
     (["--set", "controller.parameters.observer_method=midpoint"], "observer_method = 'midpoint' must be"),
 ])

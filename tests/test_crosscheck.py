@@ -4,7 +4,7 @@ from fmpy import simulate_fmu
 from fmpy.util import read_csv, read_ref_opt_file, validate_result
 
 from orchestrator.interop import crosscheck
-from orchestrator.fmu.build import MODELS
+from orchestrator.registry import MODELS
 
 
 @pytest.fixture(scope="module")

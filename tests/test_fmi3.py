@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from conftest import scenario
-from orchestrator.fmu.build import MODELS
+from conftest import resolved_scenario, scenario
+from orchestrator.registry import MODELS
 from orchestrator.cosim.instance import FmuInstance
 
 UNITLESS = {"sigma1", "sigma2", "observer_method"}
@@ -51,14 +51,14 @@ def test_fmi3_and_fmi2_bundle_the_same_equation_files(fmu3_root, fmu_paths, mode
 @pytest.mark.parametrize("controller", ["SatPbc", "SatIntPbc", "PiPbc"])
 def test_fmi3_reproduces_the_fmi2_trajectories(cosim, fmu3_root, controller):
     from orchestrator.cosim import master
-    from orchestrator.cosim.scenario import validate
     from orchestrator.cosim.system import open_system
 
     raw = scenario(controller, h_c=0.01, stop=2.0)
     two = cosim(raw)
-    with open_system(validate(dict(raw, fmi_version=3), "t.toml"), fmu3_root) as system:
+    resolved = resolved_scenario(dict(raw, fmi_version=3))
+    with open_system(resolved, fmu3_root) as system:
         assert system.plant.fmi3 and system.controller.fmi3
-        three = master.run(system, validate(dict(raw, fmi_version=3), "t.toml"))
+        three = master.run(system, resolved.scenario)
     assert list(two.table.columns) == list(three.table.columns)
     assert np.array_equal(two.table.to_numpy(), three.table.to_numpy())
     assert np.abs(two.table["plant.q_l2"]).max() > 0.1

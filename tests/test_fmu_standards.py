@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 import pytest
 from fmpy.validation import validate_fmu
 
-from orchestrator.fmu.build import MODELS
+from orchestrator.registry import MODELS
 
 #: Variables whose quantity the paper gives no unit (see fmus/controller/sat_int_pbc.py).
 UNITLESS = {"sigma1", "sigma2", "observer_method"}

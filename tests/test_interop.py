@@ -10,6 +10,7 @@ from fmpy.ssp.ssd import read_ssd
 from orchestrator.cosim import master
 from orchestrator.interop import export, osp_run
 from orchestrator.cosim.instance import FmuInstance
+from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import load
 from orchestrator.cosim.system import open_system
 
@@ -17,19 +18,20 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
 
 
-def jacobi_run(scenario, fmu_dir):
-    with open_system(scenario, fmu_dir) as system:
-        return master.run(system, scenario).table
+def jacobi_run(resolved, fmu_dir):
+    with open_system(resolved, fmu_dir) as system:
+        return master.run(system, resolved.scenario).table
 
 
 @pytest.mark.parametrize("name", ["paper_c1", "paper_int"])
 @pytest.mark.parametrize("h_c", [0.001, 0.01])
 def test_libcosim_runs_the_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, name, h_c):
     """libcosim's multi-rate fixed-step algorithm is flexcosim's jacobi: u_k = g(q(t_{k-1}), x_c(t_k))."""
-    scenario = load(SCENARIOS / f"{name}.toml", [f"controller.step={h_c}", "master.algorithm=jacobi"])
-    xml = export.osp(scenario, tmp_path, fmu_dir)
+    resolved = resolve(load(SCENARIOS / f"{name}.toml", [f"controller.step={h_c}", "master.algorithm=jacobi"]))
+    scenario = resolved.scenario
+    xml = export.osp(resolved, tmp_path, fmu_dir)
     theirs = osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": Q, "controller": ["i_m1", "i_m2"]})
-    ours = jacobi_run(scenario, fmu_dir)
+    ours = jacobi_run(resolved, fmu_dir)
     assert len(theirs) == len(ours) == 20001
     dq = np.abs(theirs[[f"plant.{q}" for q in Q]].to_numpy() - ours[[f"plant.{q}" for q in Q]].to_numpy()).max()
     print(f"{name} at h_c = {h_c}: max |dq| = {dq:.3e} rad")
@@ -42,8 +44,8 @@ def test_libcosim_runs_the_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, 
 
 
 def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
-    scenario = load(SCENARIOS / "paper_c2.toml")
-    archive = export.ssp(scenario, tmp_path / "c2.ssp", fmu_dir)
+    resolved = resolve(load(SCENARIOS / "paper_c2.toml"))
+    archive = export.ssp(resolved, tmp_path / "c2.ssp", fmu_dir)
     ssd = read_ssd(str(archive), validate=True)  # against the SSP 1.0 schemas that fmpy ships
     components = {c.name: c for c in ssd.system.elements}
     assert {n: c.source for n, c in components.items()} == {"plant": "resources/FlexJointPlant.fmu",
@@ -72,10 +74,10 @@ def test_fmpy_simulate_ssp_is_jacobi_from_zero_connectors(tmp_path, fmu_dir):
     point q* = 0, robot at rest there, a push on link 1), it runs exactly as flexcosim's jacobi."""
     sets = ["master.algorithm=jacobi", "stop_time=2", "controller.parameters.q_ref1=0.0",
             "controller.parameters.q_ref2=0.0", "plant.parameters.dq_l1_0=0.5"]
-    scenario = load(SCENARIOS / "paper_c2.toml", sets)
-    archive = export.ssp(scenario, tmp_path / "push.ssp", fmu_dir)
+    resolved = resolve(load(SCENARIOS / "paper_c2.toml", sets))
+    archive = export.ssp(resolved, tmp_path / "push.ssp", fmu_dir)
     theirs = simulate_ssp(str(archive), stop_time=2.0, step_size=1e-3, parameter_set=_parameter_set(archive))
-    ours = jacobi_run(scenario, fmu_dir)
+    ours = jacobi_run(resolved, fmu_dir)
     # fmpy labels each row with its step's start time but records the values at its end, and it adds the
     # step to the time (2000 additions of 1e-3 stay below 2.0, so it takes one step more than asked)
     assert len(theirs) == 2001 and theirs["time"][-1] < 2.0
@@ -88,10 +90,11 @@ def test_fmpy_simulate_ssp_is_jacobi_from_zero_connectors(tmp_path, fmu_dir):
 def test_fmpy_simulate_ssp_differs_by_the_first_command_alone(tmp_path, fmu_dir):
     """For paper_c1 the plant gets 0 instead of u_0 over the first step: after that step the angles differ
     by exactly the one-step response of the plant to u_0 from rest."""
-    scenario = load(SCENARIOS / "paper_c1.toml", ["master.algorithm=jacobi", "stop_time=0.01"])
-    archive = export.ssp(scenario, tmp_path / "c1.ssp", fmu_dir)
+    resolved = resolve(load(SCENARIOS / "paper_c1.toml", ["master.algorithm=jacobi", "stop_time=0.01"]))
+    scenario = resolved.scenario
+    archive = export.ssp(resolved, tmp_path / "c1.ssp", fmu_dir)
     theirs = simulate_ssp(str(archive), stop_time=0.01, step_size=1e-3, parameter_set=_parameter_set(archive))
-    ours = jacobi_run(scenario, fmu_dir)
+    ours = jacobi_run(resolved, fmu_dir)
     u_0 = list(ours[["controller.i_m1", "controller.i_m2"]].iloc[0])
     with FmuInstance(scenario.fmu_path("plant", fmu_dir), "alone") as plant:
         plant.initialize()

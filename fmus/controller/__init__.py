@@ -4,10 +4,15 @@ Every law module exposes the same interface, which the FMU glue, the
 reference simulator and the linear analysis use:
 
 - ``Parameters``: frozen dataclass of the gains and the set point;
-- ``INPUTS``: names of the measured plant outputs, in order;
-- ``STATES``: names of the controller states (may be empty);
+- ``INPUT_SIGNALS``, ``STATE_SIGNALS``: the measured plant outputs and the
+  controller states as :class:`fmus.signals.Signal` (name, unit, description);
+  ``INPUTS`` and ``STATES`` are their names, in order (states may be empty);
+- ``equilibrium_states(P)``: the states at the closed-loop equilibrium q = q_*;
 - ``control(P, x_c, y)``: the current command ``(i_m1, i_m2)`` [A];
 - ``state_derivative(P, x_c, y)``: ``dx_c/dt`` (list, may be empty);
 - ``storage(P, x_c, y)``: H_c, the controller's part of the closed-loop storage;
 - ``gain_conditions(P, plant)``: the proposition's conditions as margins.
+
+:mod:`fmus.controller.interface` assembles the output vector from these and
+declares the observer's options.
 """

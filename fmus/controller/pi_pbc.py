@@ -23,9 +23,11 @@ is heavily damped, D_m1 = 8.4 N m s/rad, so it needs the large K_I1).
 import dataclasses
 
 from ..parameters import describe, pair, param, require, require_finite
+from ..signals import ANGLES, RATES, measured, names
 
-INPUTS = ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2")
-STATES = ()
+INPUT_SIGNALS = measured(ANGLES + RATES)
+STATE_SIGNALS = ()
+INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +60,11 @@ def control(P, x_c, y):
             pair(P, "K_Pm"), pair(P, "K_I"), pair(P, "K_Pl"), q_m, pair(P, "q_ref"), dq_l, dq_m
         )
     )
+
+
+def equilibrium_states(P):
+    """The PI-PBC has no state."""
+    return []
 
 
 def state_derivative(P, x_c, y):

@@ -28,10 +28,12 @@ and table ``cpar``.
 import dataclasses
 
 from ..parameters import describe, pair, param, require
+from ..signals import names, state
 from . import sat_pbc, saturation
 
-INPUTS = sat_pbc.INPUTS
-STATES = sat_pbc.STATES + ("sigma1", "sigma2")
+INPUT_SIGNALS = sat_pbc.INPUT_SIGNALS
+STATE_SIGNALS = sat_pbc.STATE_SIGNALS + (state("sigma1", ""), state("sigma2", ""))  # sigma has no unit
+INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +83,11 @@ def control(P, x_c, y):
     return tuple(
         saturation.bounded(-gl - gm - gs, b) for gl, gm, gs, b in zip(g_l, g_m, g_s, bounds(P))
     )
+
+
+def equilibrium_states(P):
+    """x_c at q = q_*: x_cl = x_cm = 0 as in Prop. 2, and dsigma/dt = -K_sigma sigma = 0 needs sigma = 0."""
+    return [0.0] * len(STATES)
 
 
 def state_derivative(P, x_c, y):

@@ -29,10 +29,12 @@ The defaults are the gains of eq. ``gains`` with case C1 of table ``acase``.
 import dataclasses
 
 from ..parameters import describe, pair, param, require, require_finite
+from ..signals import ANGLES, measured, names, state
 from . import saturation
 
-INPUTS = ("q_l1", "q_l2", "q_m1", "q_m2")
-STATES = ("x_cl1", "x_cl2", "x_cm1", "x_cm2")
+INPUT_SIGNALS = measured(ANGLES)
+STATE_SIGNALS = tuple(state(name, "rad") for name in ("x_cl1", "x_cl2", "x_cm1", "x_cm2"))
+INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
 
 #: Table ``acase``: (alpha_l_i, alpha_m_i) for both joints.
 CASES = {"C1": (0.8, 0.4), "C2": (0.2, 1.0), "C3": (0.0, 1.2)}
@@ -75,6 +77,11 @@ def case_parameters(case, **overrides):
     values = dict(alpha_l1=alpha_l, alpha_l2=alpha_l, alpha_m1=alpha_m, alpha_m2=alpha_m)
     values.update(overrides)
     return Parameters(**values)
+
+
+def equilibrium_states(P):
+    """x_c at the closed-loop equilibrium q = q_*: z_l = z_m = 0 needs x_cl = x_cm = 0."""
+    return [0.0] * len(STATES)
 
 
 def errors(P, x_c, y):

@@ -23,9 +23,20 @@ Because M_l depends on q_l2, grad_{q_l2} H holds the velocity term
 import dataclasses
 import math
 
-from ..parameters import ParameterError, describe, pair, param, require
+from ..numerics import Tolerances
+from ..parameters import ParameterError, describe, pair, param, require, require_finite
+from ..signals import ANGLES, COMMANDS, RATES, Signal
 
 STATE_NAMES = ("q_l1", "q_l2", "q_m1", "q_m2", "p_l1", "p_l2", "p_m1", "p_m2")
+
+#: The plant's signal interface: inputs; what :func:`measured` returns; and every output, in order.
+INPUTS = COMMANDS
+MEASURED = ANGLES + RATES
+OUTPUTS = MEASURED + (
+    Signal("H", "J", "Stored energy H(q, p)"),
+    Signal("tau_1", "N.m", "Torque applied by motor 1"),
+    Signal("tau_2", "N.m", "Torque applied by motor 2"),
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,15 +63,42 @@ class PlantParameters:
         require(self, [f.name for f in dataclasses.fields(self) if not f.name.startswith("i_max")])
         for name in ("i_max1", "i_max2"):  # +inf lifts the limit
             if not getattr(self, name) > 0.0:
-                raise ParameterError(f"PlantParameters: {name} = {getattr(self, name)!r} must be > 0")
+                raise ParameterError(f"PlantParameters: {name} = {getattr(self, name)!r} must be > 0", (name,))
         if self.a1 * self.a2 <= self.b**2:
             raise ParameterError(
                 f"PlantParameters: a1*a2 = {self.a1 * self.a2:.6g} must exceed b^2 = {self.b**2:.6g}"
-                " so that M_l stays positive definite"
+                " so that M_l stays positive definite", ("a1", "a2", "b")
             )
 
 
+@dataclasses.dataclass(frozen=True)
+class InitialState:
+    """Initial angles and rates of the robot (default: at rest at zero)."""
+
+    q_l1_0: float = param(0.0, "rad", "Initial value of q_l1")
+    q_l2_0: float = param(0.0, "rad", "Initial value of q_l2")
+    q_m1_0: float = param(0.0, "rad", "Initial value of q_m1")
+    q_m2_0: float = param(0.0, "rad", "Initial value of q_m2")
+    dq_l1_0: float = param(0.0, "rad/s", "Initial value of dq_l1")
+    dq_l2_0: float = param(0.0, "rad/s", "Initial value of dq_l2")
+    dq_m1_0: float = param(0.0, "rad/s", "Initial value of dq_m1")
+    dq_m2_0: float = param(0.0, "rad/s", "Initial value of dq_m2")
+
+    def __post_init__(self):
+        require_finite(self, [f.name for f in dataclasses.fields(self)])
+
+    def state(self, P):
+        """The state ``x = (q_l, q_m, p_l, p_m)`` of these angles and rates."""
+        q = [self.q_l1_0, self.q_l2_0, self.q_m1_0, self.q_m2_0]
+        v = [self.dq_l1_0, self.dq_l2_0, self.dq_m1_0, self.dq_m2_0]
+        return q + list(momenta(P, q[1], v))
+
+
 PARAMETERS = describe(PlantParameters)
+
+
+#: The plant FMU's parameters, in the order it declares them: physics, initial state, integrator.
+FMU_PARAMETERS = (PlantParameters, InitialState, Tolerances)
 
 
 def link_inertia(P, q_l2):
@@ -121,6 +159,16 @@ def derivatives(P, x, tau):
         spring1 - P.D_m1 * v_m1 + tau[0],
         spring2 - P.D_m2 * v_m2 + tau[1],
     ]
+
+
+def measured(P, x):
+    """The signals of :data:`MEASURED` (angles, then their rates) at state ``x``."""
+    return (*x[0:4], *velocities(P, x))
+
+
+def outputs(P, x, i_m):
+    """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``."""
+    return (*measured(P, x), hamiltonian(P, x), *motor_torque(P, *i_m))
 
 
 def power_flows(P, x, tau):

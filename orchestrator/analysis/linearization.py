@@ -18,9 +18,22 @@ from .reference import closed_loop_rhs
 
 
 def equilibrium(law, law_P):
-    """The closed-loop equilibrium: q_l = q_m = q_*, p = 0, controller states 0."""
+    """The closed-loop equilibrium: q_l = q_m = q_*, p = 0, and the law's equilibrium states.
+
+    Parameters
+    ----------
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P : dataclass
+        Its parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        (q_l, q_m, p_l, p_m, x_c) at the equilibrium.
+    """
     q_ref = [law_P.q_ref1, law_P.q_ref2]
-    return np.array(q_ref + q_ref + [0.0] * (4 + len(law.STATES)))
+    return np.array(q_ref + q_ref + [0.0] * 4 + list(law.equilibrium_states(law_P)))
 
 
 def jacobian(f, z, eps=1e-6):

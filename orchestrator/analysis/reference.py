@@ -8,13 +8,29 @@ import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
+from fmus.controller import interface
 from fmus.plant import flexjoint
+from fmus.signals import names
+
+_MEASURED = names(flexjoint.MEASURED)
 
 
 def measurements(plant_P, x, law):
-    """The controller's inputs ``y`` (named by ``law.INPUTS``) from plant state ``x``."""
-    values = dict(zip(("q_l1", "q_l2", "q_m1", "q_m2"), x[0:4]))
-    values.update(zip(("dq_l1", "dq_l2", "dq_m1", "dq_m2"), flexjoint.velocities(plant_P, x)))
+    """The controller's inputs ``y`` (named by ``law.INPUTS``) from plant state ``x``.
+
+    Parameters
+    ----------
+    plant_P : PlantParameters
+    x : sequence of float
+        Plant state (q_l, q_m, p_l, p_m).
+    law : module
+        A controller law of :mod:`fmus.controller`.
+
+    Returns
+    -------
+    list of float
+    """
+    values = dict(zip(_MEASURED, flexjoint.measured(plant_P, x)))
     return [values[name] for name in law.INPUTS]
 
 
@@ -51,20 +67,32 @@ def simulate(law, law_P, plant_P, stop_time, output_step=1e-3, x0=None, rtol=1e-
 
 
 def trajectory_table(law, law_P, plant_P, t, z):
-    """Outputs of plant and controller along states ``z`` (rows) at times ``t``."""
+    """Outputs of plant and controller along states ``z`` (rows) at times ``t``.
+
+    Parameters
+    ----------
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P, plant_P : dataclass
+        The law's and the plant's parameters.
+    t : array_like
+        Times [s].
+    z : array_like
+        One row per time: plant state then controller state.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``time``, ``plant.<output>`` and ``controller.<output>`` in the FMUs' order.
+    """
     rows = []
     for zk in z:
         x, x_c = list(zk[:8]), list(zk[8:])
         y = measurements(plant_P, x, law)
-        u = law.control(law_P, x_c, y)
-        tau = flexjoint.motor_torque(plant_P, *u)
-        v = flexjoint.velocities(plant_P, x)
-        rows.append([*x[:4], *v, flexjoint.hamiltonian(plant_P, x), *tau, *u, *x_c,
-                     law.storage(law_P, x_c, y)])
-    columns = ([f"plant.{n}" for n in ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2",
-                                        "H", "tau_1", "tau_2")]
-               + ["controller.i_m1", "controller.i_m2"]
-               + [f"controller.{n}" for n in law.STATES] + ["controller.H_c"])
+        c = interface.outputs(law, law_P, x_c, y)
+        rows.append([*flexjoint.outputs(plant_P, x, c[:2]), *c])
+    columns = ([f"plant.{n}" for n in names(flexjoint.OUTPUTS)]
+               + [f"controller.{n}" for n in names(interface.output_signals(law))])
     table = pd.DataFrame(rows, columns=columns)
     table.insert(0, "time", t)
     return table

@@ -23,36 +23,43 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from fmus.controller.interface import ObserverOptions
 from fmus.plant import flexjoint
 
-from . import linearization
-from ..registry import LAWS, PLANT, controller_law
-from .reference import measurements
+from .. import registry
 from ..cosim.scenario import ScenarioError
+from . import linearization
+from .reference import measurements
 
 SCAN = (1e-4, 2.0, 400)  # smallest, largest controller step [s], grid points
-_PLANT_EXTRA = ("_0", "rtol", "atol")
-_OBSERVER = ("observer_method", "max_step")
 
 
-def _split(parameters, fields, skip):
-    return {k: v for k, v in parameters.items() if k in fields and not any(s in k for s in skip)}
+def loop_parameters(resolved):
+    """The loop's equations and parameters, from a resolved scenario with flexcosim's own models.
 
+    Parameters
+    ----------
+    resolved : Resolved
+        See :func:`orchestrator.cosim.resolve.resolve`.
 
-def loop_parameters(scenario):
-    """``(law, law_P, plant_P, observer_method, max_step)`` from a scenario with flexcosim models."""
-    model = scenario.controller.fmu
-    if model not in LAWS or scenario.plant.fmu != PLANT:
-        raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (FlexJointPlant and "
-                             f"one of {', '.join(LAWS)}), got {scenario.plant.fmu!r} and {model!r}"])
-    law, law_P = controller_law(scenario)
-    c_params = scenario.controller.parameters
-    plant_fields = set(flexjoint.PlantParameters.__dataclass_fields__)
-    plant_P = flexjoint.PlantParameters(**{k: float(v) for k, v in scenario.plant.parameters.items()
-                                           if k in plant_fields})
-    method = c_params.get("observer_method", "rk4")
-    max_step = float(c_params.get("max_step", 1e-3))
-    return law, law_P, plant_P, method, max_step
+    Returns
+    -------
+    tuple
+        ``(law, law_P, plant_P, observer)``: the law module, its parameters,
+        the plant's parameters and the :class:`ObserverOptions` (its
+        defaults for a stateless law, which has no observer).
+
+    Raises
+    ------
+    ScenarioError
+        The plant or the controller is not one of flexcosim's models.
+    """
+    scenario = resolved.scenario
+    if resolved.plant.model is None or resolved.law is None:
+        raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (one of "
+                             f"{', '.join(registry.names('plant'))} and one of {', '.join(registry.names('controller'))})"
+                             f", got {scenario.plant.fmu!r} and {scenario.controller.fmu!r}"])
+    return resolved.law, resolved.law_parameters, resolved.plant_parameters, resolved.observer or ObserverOptions()
 
 
 def linear_models(law, law_P, plant_P):
@@ -182,12 +189,33 @@ def max_stable_step(radius_of, scan=SCAN, rtol=1e-6):
     return float(lo)
 
 
-def analyze(scenario, scan=True):
+def analyze(resolved, scan=True):
     """The JSON-ready analysis of a scenario: conditions, eigenvalues, sampled-data stability.
 
-    ``scan=False`` skips the search for ``max_stable_step`` (it is then None).
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved (:func:`orchestrator.cosim.resolve.resolve`).
+    scan : bool
+        Search for ``max_stable_step``; with False it is None.
+
+    Returns
+    -------
+    dict
+        ``model``, ``conditions`` (margin and verdict per gain condition),
+        ``eigenvalues`` of the continuous loop, ``hurwitz``,
+        ``decoupled_states``, the sampling settings, ``spectral_radius`` at
+        the scenario's step and ``max_stable_step`` [s] (None: stable on the
+        whole scan; 0.0: unstable at its smallest step).
+
+    Raises
+    ------
+    ScenarioError
+        The scenario does not use flexcosim's own plant and controller.
     """
-    law, law_P, plant_P, method, max_step = loop_parameters(scenario)
+    scenario = resolved.scenario
+    law, law_P, plant_P, observer = loop_parameters(resolved)
+    method, max_step = observer.observer_method, observer.max_step
     plant, controller = linear_models(law, law_P, plant_P)
     drop = decoupled(controller)
     reduced = reduce(controller, drop)
@@ -201,7 +229,7 @@ def analyze(scenario, scan=True):
                   for name, m in law.gain_conditions(law_P, plant_P).items()}
     order = np.lexsort((eig.imag, eig.real))
     return dict(
-        model=scenario.controller.fmu, conditions=conditions,
+        model=resolved.controller.model.name, conditions=conditions,
         eigenvalues=[[float(e.real), float(e.imag)] for e in eig[order]],
         hurwitz=linearization.is_hurwitz(continuous_loop(plant, reduced)),
         decoupled_states=[law.STATES[i] for i in drop],

@@ -28,6 +28,11 @@ def read_description(path):
         raise FmuError(f"{path} is not a readable FMU: {error}") from None
 
 
+def unit_of(variable):
+    """The unit an FMU declares for a model variable (its own, or its declared type's), '' if none."""
+    return variable.unit or (variable.declaredType.unit if variable.declaredType else None) or ""
+
+
 def unknown_name(name, known, what):
     """An FmuError for an unknown variable name, listing the close matches."""
     close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
@@ -63,6 +68,7 @@ class FmuInstance:
             raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
         self._vr = {name: v.valueReference for name, v in self.variables.items()}
         self.fmi3 = self.description.fmiVersion.startswith("3")
+        self._do_step = self.slave.doStep
 
     def _log(self, *args):
         # FMI 2.0: (environment, instance, status, category, message); FMI 3.0: (environment, status, category,
@@ -80,10 +86,10 @@ class FmuInstance:
         except Exception as error:
             raise FmuError(f"{self.name}: {what} failed: {error}{self._last_message()}") from None
 
-    def names(self, causality):
-        """Names of the variables of one causality, in model-description order."""
-        return [n for n, v in self.variables.items() if v.causality == causality]
-
+    def names(self, causality, unit=None):
+        """Names of the variables of one causality (and ``unit``, if given), in model-description order."""
+        return [n for n, v in self.variables.items()
+                if v.causality == causality and (unit is None or unit_of(v) == unit)]
 
     def refs(self, names):
         """Value references for variable names; an unknown name raises with close matches."""
@@ -165,8 +171,11 @@ class FmuInstance:
         self._call("setReal", setter, self.refs(names), list(values))
 
     def step(self, time, step_size):
-        """One ``doStep`` from ``time`` over ``step_size``."""
-        self._call(f"doStep at t = {time:.9g}", self.slave.doStep, time, step_size)
+        """One ``doStep`` from ``time`` over ``step_size``; FmuError (with the FMU's last message) if it fails."""
+        try:
+            self._do_step(time, step_size)
+        except Exception as error:  # fmpy raises FMICallException for a failing status
+            raise FmuError(f"{self.name}: doStep at t = {time:.9g} failed: {error}{self._last_message()}") from None
 
     def get_state(self):
         return self._call("getFMUstate", self.slave.getFMUState)

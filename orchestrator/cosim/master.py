@@ -22,7 +22,7 @@ first sample the master sets the controller inputs from the plant's initial
 outputs, and the plant inputs from the controller's resulting outputs.
 
 Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
-for any angle) is checked at every recorded row and every sample. It stops
+for any angle: a plant output whose declared unit is rad) is checked at every recorded row and every sample. It stops
 the run, which is marked diverged at that time; rows up to it are kept.
 """
 import collections
@@ -32,13 +32,8 @@ import time as clock
 import numpy as np
 import pandas as pd
 
+from .instance import FmuError
 from .results import Results
-
-ANGLES = ("q_l1", "q_l2", "q_m1", "q_m2")
-
-
-def _angle_columns(plant_outputs):
-    return [i for i, name in enumerate(plant_outputs) if name in ANGLES]
 
 
 def run(system, scenario):
@@ -64,7 +59,7 @@ def run(system, scenario):
     u_idx = [c_out.index(s) for s, _ in to_plant]
     set_ctrl = controller.real_writer([d for _, d in to_ctrl])
     set_plant = plant.real_writer([d for _, d in to_plant])
-    angles = _angle_columns(p_out)
+    angles = [p_out.index(name) for name in plant.names("output", unit="rad")]
     limit = scenario.divergence_limit
 
     h_p, N, t0 = scenario.plant.step, scenario.ratio, scenario.start_time
@@ -123,33 +118,17 @@ def run(system, scenario):
                     diverged_at = t
                     break
                 if n:
-                    plant.slave.doStep(t, h_p)
+                    plant.step(t, h_p)
             if reason or not n:
                 break
-            controller.slave.doStep(t_k, n * h_p)
+            controller.step(t_k, n * h_p)
             j += n
-    except Exception as error:  # fmpy raises FMICallException when a doStep fails
+    except FmuError as error:
         diverged_at = t0 + j * h_p
-        reason = f"doStep failed ({error}){_last(plant, controller)}"
+        reason = str(error)
     wall = clock.perf_counter() - started
     table = pd.DataFrame(rows[:n_rows], columns=["time"] + [f"plant.{n}" for n in p_out]
                          + [f"controller.{n}" for n in c_out])
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time,
-                q_ref=set_point(controller, scenario.controller.parameters))
+                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time)
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
-
-
-def set_point(controller, parameters):
-    """q* = (q_ref1, q_ref2) from the scenario's parameters, else the controller FMU's defaults (None if absent)."""
-    names = ("q_ref1", "q_ref2")
-    if not all(n in parameters or n in controller.variables for n in names):
-        return None
-    return [float(parameters.get(n, controller.variables[n].start if n in controller.variables else 0.0))
-            for n in names]
-
-
-def _last(*instances):
-    messages = [m for inst in instances for m in inst.messages[-1:]]
-    return f": {messages[-1]}" if messages else ""
-

@@ -1,11 +1,10 @@
-"""From a validated scenario to connected FMU instances: the plant and one controller."""
+"""From resolved parameters to connected FMU instances: the plant and one controller."""
 import dataclasses
 
-from ..fmu.build import MODELS, build_all
+from ..fmu.build import build_all
 from .instance import FmuError, FmuInstance
+from .resolve import ROLES
 from .scenario import ScenarioError
-
-ROLES = ("plant", "controller")
 
 
 @dataclasses.dataclass
@@ -39,10 +38,6 @@ def fmu_files(scenario, fmu_dir):
         build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version)
     paths = {}
     for role in ROLES:
-        value = getattr(scenario, role).fmu
-        if not value.endswith(".fmu") and value not in MODELS:
-            raise ScenarioError([f"{scenario.source}: {role}.fmu: unknown model {value!r}; use one of "
-                                 f"{', '.join(MODELS)} or a path to a .fmu file"])
         paths[role] = scenario.fmu_path(role, fmu_dir)
         if not paths[role].is_file():
             raise ScenarioError([f"{scenario.source}: {role}.fmu: FMU file not found: {paths[role]}"])
@@ -82,11 +77,14 @@ def _check_links(scenario, instances, links):
         raise ScenarioError(problems)
 
 
-def _check_parameters(scenario, instances):
-    problems = []
+def _check_foreign_parameters(resolved, instances):
+    """A foreign FMU's parameters against its model description (registered models are resolved already)."""
+    scenario, problems = resolved.scenario, []
     for role in ROLES:
-        inst = instances[role]
-        for name, value in getattr(scenario, role).parameters.items():
+        inst, component = instances[role], resolved.component(role)
+        if component.model is not None:
+            continue
+        for name, value in component.values.items():
             try:
                 inst.check_value(name, value)
                 if inst.variables[name].causality != "parameter":
@@ -98,13 +96,42 @@ def _check_parameters(scenario, instances):
         raise ScenarioError(problems)
 
 
-def open_system(scenario, fmu_dir="build/fmus"):
+def declared_set_point(controller):
+    """q* = (q_ref1, q_ref2) from a controller FMU's start values, or None if it declares none."""
+    names = ("q_ref1", "q_ref2")
+    if not all(n in controller.variables for n in names):
+        return None
+    return [float(controller.variables[n].start) for n in names]
+
+
+def open_system(resolved, fmu_dir="build/fmus"):
     """Instantiate, check, connect and initialise the scenario's FMUs.
 
-    Parameters are checked by name and type against each model description
-    (an unknown name lists the close matches). Connections default to
-    outputs-to-inputs by name; every input must be fed exactly once.
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved (:func:`orchestrator.cosim.resolve.resolve`).
+    fmu_dir : path-like
+        Where flexcosim's own models are (built there if missing or stale).
+
+    Returns
+    -------
+    System
+        Initialised instances; use it as a context manager to free them.
+
+    Raises
+    ------
+    ScenarioError
+        An unknown model, a missing FMU file, a foreign FMU's parameter that
+        it does not declare, or a connection that does not fit.
+    FmuError
+        An FMU that cannot be loaded or initialised.
+
+    Notes
+    -----
+    Connections default to outputs-to-inputs by name; every input must be fed exactly once.
     """
+    scenario = resolved.scenario
     paths = fmu_files(scenario, fmu_dir)
     instances = {}
     try:
@@ -112,10 +139,10 @@ def open_system(scenario, fmu_dir="build/fmus"):
             instances[role] = FmuInstance(paths[role], role)
         links = list(scenario.connections) and [(*a.split(".", 1), *b.split(".", 1)) for a, b in scenario.connections]
         links = links or _by_name(instances["plant"], instances["controller"])
-        _check_parameters(scenario, instances)
+        _check_foreign_parameters(resolved, instances)
         _check_links(scenario, instances, links)
         for role in ROLES:
-            instances[role].initialize(getattr(scenario, role).parameters, scenario.start_time)
+            instances[role].initialize(resolved.component(role).values, scenario.start_time)
     except BaseException:
         for inst in instances.values():
             inst.close()

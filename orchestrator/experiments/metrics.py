@@ -29,7 +29,10 @@ import math
 
 import numpy as np
 
-COMMANDS = ("controller.i_m1", "controller.i_m2")
+from fmus.signals import ANGLES, COMMANDS as _COMMANDS
+
+COMMANDS = tuple(f"controller.{s.name}" for s in _COMMANDS)
+LINKS = tuple(f"plant.{s.name}" for s in ANGLES[:2])
 
 
 def _tv(frame):
@@ -54,13 +57,29 @@ def settling_time(t, error, band):
     return float(t[outside[-1] + 1])
 
 
-def compute(results, q_ref):
-    """The metrics dict of a :class:`~orchestrator.results.Results` for set point ``q_ref`` (None: no link metrics)."""
+def compute(results, q_ref, model=None):
+    """The metrics of one run.
+
+    Parameters
+    ----------
+    results : Results
+        A run's table and status.
+    q_ref : sequence of float or None
+        The set point q* [rad]; None leaves out the link metrics.
+    model : registry.Model, optional
+        The controller's registered model: its states are checked for
+        finiteness (a foreign controller's states are unknown).
+
+    Returns
+    -------
+    dict
+        The metrics of the table above, by name.
+    """
     table = results.table
     t = table["time"].to_numpy()
     out = {}
-    for i, target in enumerate(q_ref or (), start=1):
-        q = table[f"plant.q_l{i}"].to_numpy()
+    for i, (target, column) in enumerate(zip(q_ref or (), LINKS), start=1):
+        q = table[column].to_numpy()
         error = q - target
         step = abs(target - q[0]) or 1.0
         direction = math.copysign(1.0, target - q[0])
@@ -74,7 +93,7 @@ def compute(results, q_ref):
         out[f"tv_i_m{i}"] = float(np.abs(np.diff(u)).sum())
     if "controller.H_c" in table:
         out["h_zeta_max_increase"] = largest_rise((table["plant.H"] + table["controller.H_c"]).to_numpy())
-    states = [c for c in table if c.startswith(("controller.x_c", "controller.sigma"))]
+    states = [f"controller.{name}" for name in (model.states if model else ()) if f"controller.{name}" in table]
     finite = bool(np.isfinite(table[states].to_numpy()).all()) if states else True
     middle = 0.5 * (t[0] + t[-1])
     second, first = _tv(table[t >= middle]), _tv(table[t <= middle])

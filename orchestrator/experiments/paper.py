@@ -7,7 +7,8 @@ from . import runs, study
 from ..analysis import sampled_data as analysis
 from ..errors import FlexcosimError
 from ..cosim.results import _atomic_write, ensure_folder
-from ..cosim.scenario import apply, load, validate
+from ..cosim.resolve import resolve
+from ..cosim.scenario import apply, expand, load, validate
 
 EXPERIMENTS = ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc")
 STUDY = "step_study"
@@ -38,19 +39,24 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
     if missing:
         raise FlexcosimError(f"the paper's scenarios are missing from {scenarios_dir}: {', '.join(missing)} "
                              f"(pass --scenarios DIR; they ship in the source checkout's scenarios/)")
+    experiments = {name: resolve(load(scenarios_dir / f"{name}.toml")) for name in EXPERIMENTS}
+    step_study = load(scenarios_dir / f"{STUDY}.toml")
+    for _, point in expand(step_study):  # every input is checked before anything runs
+        resolve(point)
     out = ensure_folder(out)
     rows, analyses = [], []
-    for name in EXPERIMENTS:
-        scenario = load(scenarios_dir / f"{name}.toml")
-        res, m = runs.run(scenario, out, fmu_dir)
+    for name, resolved in experiments.items():
+        scenario = resolved.scenario
+        res, m = runs.run(resolved, out, fmu_dir)
         log(f"{name}: {res.status}, {res.wall_time:.1f} s")
         rows.append(dict(run=name, controller=scenario.controller.fmu, status=res.status,
                          **{k: m[k] for k in _SHOWN if k in m}))
-        for method in ("rk4", "euler") if scenario.controller.fmu != "PiPbc" else ("rk4",):
-            variant = load(scenarios_dir / f"{name}.toml", [f"controller.parameters.observer_method={method}"]
-                           if scenario.controller.fmu != "PiPbc" else [])
+        stateless = resolved.controller.model.stateless
+        for method in ("rk4",) if stateless else ("rk4", "euler"):
+            variant = resolve(load(scenarios_dir / f"{name}.toml",
+                                   [] if stateless else [f"controller.parameters.observer_method={method}"]))
             a = analysis.analyze(variant)
-            analyses.append(dict(run=name, observer_method=method if scenario.controller.fmu != "PiPbc" else "-",
+            analyses.append(dict(run=name, observer_method="-" if stateless else method,
                                  conditions="all hold" if all(c["holds"] for c in a["conditions"].values())
                                  else "VIOLATED", hurwitz=a["hurwitz"],
                                  slowest_eigenvalue=max(e[0] for e in a["eigenvalues"] if
@@ -58,7 +64,6 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
                                  spectral_radius_1ms=f"{a['spectral_radius']:.6f}",
                                  max_stable_step=a["max_stable_step"],
                                  decoupled=", ".join(a["decoupled_states"])))
-    step_study = load(scenarios_dir / f"{STUDY}.toml")
     summary = runs.sweep(step_study, out / STUDY, fmu_dir, jobs, log)
     compared = study.compare(step_study, summary)
     bounds = study.limits(compared)
@@ -66,8 +71,9 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
     for controller, method, step, base in study.probe_steps(step_study, bounds):
         raw = apply(apply(base.raw, "controller.step", step), "name", f"probe_{controller}_{method}_{step:g}")
         point = validate(raw, f"{base.source} [probe]")
-        res, m = runs.run(point, out / STUDY, fmu_dir)
-        radius = analysis.analyze(point)["spectral_radius"]
+        resolved = resolve(point)
+        res, m = runs.run(resolved, out / STUDY, fmu_dir)
+        radius = analysis.analyze(resolved)["spectral_radius"]
         probes.append(dict(controller=controller, observer_method=method, step=step, spectral_radius=radius,
                            predicted_stable=radius < 1.0, converging=m["converging"],
                            activity_ratio=m["activity_ratio"], agree=(radius < 1.0) == m["converging"]))

@@ -4,8 +4,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-_Q = (("plant.q_l1", "$q_{l_1}$"), ("plant.q_l2", "$q_{l_2}$"), ("plant.q_m1", "$q_{m_1}$"),
-      ("plant.q_m2", "$q_{m_2}$"))
+from fmus.signals import ANGLES, COMMANDS  # noqa: E402
+
+
+def _tex(name):
+    """``q_l1`` -> ``$q_{l_1}$``, ``i_m2`` -> ``$i_{m_2}$``."""
+    symbol, _, index = name.partition("_")
+    return f"${symbol}_{{{index[:-1]}_{index[-1]}}}$"
 
 
 def _save(fig, path):
@@ -19,11 +24,12 @@ def positions(results, path, q_ref=None):
     """Link and motor angles against time, with the set point dashed."""
     table = results.table
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for column, label in _Q:
-        ax.plot(table["time"], table[column], label=label, lw=1.2, ls="-" if "_l" in column else "--")
+    for signal in ANGLES:
+        ax.plot(table["time"], table[f"plant.{signal.name}"], label=_tex(signal.name), lw=1.2,
+                ls="-" if signal.name.startswith("q_l") else "--")
     for value in q_ref or ():
         ax.axhline(value, color="k", lw=0.6, ls=":")
-    ax.set(xlabel="time [s]", ylabel="angle [rad]", title=f"Positions: {results.name}")
+    ax.set(xlabel="time [s]", ylabel=f"angle [{ANGLES[0].unit}]", title=f"Positions: {results.name}")
     if results.diverged:
         ax.set_title(f"Positions: {results.name} (diverged at {results.diverged_at:.3g} s)", color="C3")
     ax.legend(ncol=4, fontsize=8)
@@ -35,12 +41,13 @@ def control(results, path, bounds=None):
     """Motor current commands against time, with the saturation bounds dotted."""
     table = results.table
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for i in (1, 2):
-        ax.step(table["time"], table[f"controller.i_m{i}"], where="post", lw=1.0, label=f"$u_{i}$ ($i_{{m_{i}}}$)")
+    for i, signal in enumerate(COMMANDS, start=1):
+        ax.step(table["time"], table[f"controller.{signal.name}"], where="post", lw=1.0,
+                label=f"$u_{i}$ ({_tex(signal.name)})")
     for b in bounds or ():
         ax.axhline(b, color="k", lw=0.6, ls=":")
         ax.axhline(-b, color="k", lw=0.6, ls=":")
-    ax.set(xlabel="time [s]", ylabel="current [A]", title=f"Control signals: {results.name}")
+    ax.set(xlabel="time [s]", ylabel=f"current [{COMMANDS[0].unit}]", title=f"Control signals: {results.name}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)

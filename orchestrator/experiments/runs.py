@@ -10,9 +10,9 @@ import pandas as pd
 from . import metrics, plots
 from ..cosim import master, results
 from ..fmu.build import built_digest
-from ..registry import controller_law
+from ..cosim.resolve import resolve
 from ..cosim.scenario import expand, validate
-from ..cosim.system import fmu_files, open_system
+from ..cosim.system import declared_set_point, fmu_files, open_system
 
 
 def spec_hash(scenario, fmu_dir):
@@ -22,29 +22,48 @@ def spec_hash(scenario, fmu_dir):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def saturation_bounds(scenario):
-    """|u_i| bounds of a saturated flexcosim controller, for the plots (None otherwise)."""
-    law, law_P = controller_law(scenario)
-    return law.bounds(law_P) if hasattr(law, "bounds") else None
+def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
+    """Run one scenario end to end: the co-simulation, its metrics, its files.
 
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved (:func:`orchestrator.cosim.resolve.resolve`).
+    out_dir : path-like
+        Folder for ``<name>.csv``, ``<name>.json`` and the figures (created if missing).
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+    figures : bool
+        Write ``<name>_positions.png`` and ``<name>_control.png``.
 
-def run(scenario, out_dir, fmu_dir="build/fmus", figures=True):
-    """Run one scenario; write ``<name>.csv``, ``<name>.json`` and its figures; return (Results, metrics)."""
-    with open_system(scenario, fmu_dir) as system:
+    Returns
+    -------
+    results : Results
+    metrics : dict
+
+    Raises
+    ------
+    FlexcosimError
+        A scenario, FMU or output-folder problem.
+    """
+    scenario = resolved.scenario
+    with open_system(resolved, fmu_dir) as system:
         res = master.run(system, scenario)
-    res.info["metrics"] = metrics.compute(res, res.info["q_ref"])
+        q_ref = resolved.set_point or declared_set_point(system.controller)
+    res.info["q_ref"] = q_ref
+    res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
     res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
     out_dir = results.ensure_folder(out_dir)
     if figures:
-        plots.positions(res, out_dir / f"{res.name}_positions.png", res.info["q_ref"])
-        plots.control(res, out_dir / f"{res.name}_control.png", saturation_bounds(scenario))
+        plots.positions(res, out_dir / f"{res.name}_positions.png", q_ref)
+        plots.control(res, out_dir / f"{res.name}_control.png", resolved.saturation_bounds)
     results.write(res, out_dir)
     return res, res.info["metrics"]
 
 
 def _worker(raw, source, out_dir, fmu_dir):
     scenario = validate(raw, source)
-    res, m = run(scenario, out_dir, fmu_dir, figures=False)
+    res, m = run(resolve(scenario), out_dir, fmu_dir, figures=False)
     return scenario.name, res.status, m
 
 
@@ -57,15 +76,17 @@ def _finished(scenario, out_dir, fmu_dir):
         res = results.read(meta.with_suffix(".csv"))
     except (OSError, ValueError, KeyError):
         return None
-    return res.status, metrics.compute(res, res.info["q_ref"])
+    return res.status, metrics.compute(res, res.info["q_ref"], resolve(scenario).controller.model)
 
 
 def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print):
     """Run every point of a scenario's sweep (in parallel), skipping finished ones; write summary.csv."""
     from tqdm import tqdm
 
-    out_dir = results.ensure_folder(out_dir)
     points = expand(scenario)
+    for _, point in points:  # every run's parameters are checked before anything runs
+        resolve(point)
+    out_dir = results.ensure_folder(out_dir)
     distinct = {(p.plant.fmu, p.controller.fmu, p.fmi_version): p for _, p in points}
     for point in distinct.values():
         fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start

@@ -2,6 +2,7 @@
 import pandas as pd
 
 from ..analysis import sampled_data as analysis
+from ..cosim.resolve import resolve
 from ..cosim.scenario import expand
 
 
@@ -10,10 +11,11 @@ def compare(study, summary):
     rows, limits_by_group = [], {}
     observed = summary.set_index("run")
     for values, point in expand(study):
-        result = analysis.analyze(point, scan=False)
+        resolved = resolve(point)
+        result = analysis.analyze(resolved, scan=False)
         group = (point.controller.fmu, result["observer_method"])
         if group not in limits_by_group:  # the same for every step of a group: scan once
-            limits_by_group[group] = analysis.analyze(point)["max_stable_step"]
+            limits_by_group[group] = analysis.analyze(resolved)["max_stable_step"]
         run = observed.loc[point.name]
         rows.append(dict(run=point.name, controller=point.controller.fmu, observer_method=result["observer_method"],
                          step=point.controller.step, spectral_radius=result["spectral_radius"],
@@ -56,7 +58,8 @@ def limits(table):
 def probe_steps(study, bounds, factor=1.1):
     """For each unstable window between grid points: a point of the study at factor x max_stable_step."""
     probes = []
-    points = {(p.controller.fmu, analysis.loop_parameters(p)[3]): p for _, p in expand(study)}
+    points = {(p.controller.fmu, analysis.loop_parameters(resolve(p))[3].observer_method): p
+              for _, p in expand(study)}
     for row in bounds[bounds["window_below_grid"]].itertuples():
         base = points[(row.controller, row.observer_method)]
         step = round(row.max_stable_step * factor / base.plant.step) * base.plant.step

@@ -22,14 +22,7 @@ import zipfile
 from pathlib import Path
 
 from ..errors import FlexcosimError
-
-#: model name -> (module inside ``fmus``, one-line description)
-MODELS = {
-    "FlexJointPlant": ("plant.flexjointplant_fmu", "the flexible-joint robot, eq. sys"),
-    "PiPbc": ("controller.pipbc_fmu", "PI-PBC, Prop. 1"),
-    "SatPbc": ("controller.satpbc_fmu", "saturated position-only PBC, Prop. 2"),
-    "SatIntPbc": ("controller.satintpbc_fmu", "Prop. 2 with integral-like state, Prop. 3"),
-}
+from ..registry import MODELS
 
 DEFAULT_OUT = Path("build") / "fmus"
 #: FMI version -> (runtime package, its builder module, its backend module in ``fmus``)
@@ -136,7 +129,7 @@ def _check_sources(source_dir, fmi):
         raise BuildError(f"FMI version {fmi!r} is not supported: use 2 or 3")
     if not (source_dir / "__init__.py").is_file():
         raise BuildError(f"FMU sources not found: {source_dir} has no __init__.py")
-    needed = [m.replace(".", "/") + ".py" for m, _ in MODELS.values()] + [RUNTIMES[fmi][2]]
+    needed = [m.fmu_module.replace(".", "/") + ".py" for m in MODELS.values()] + [RUNTIMES[fmi][2]]
     missing = [m for m in needed if not (source_dir / m).is_file()]
     if missing:
         raise BuildError(f"FMU sources incomplete in {source_dir}: missing {', '.join(missing)}")
@@ -172,7 +165,7 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi):
 
 
 def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
-    """Build every FMU of :data:`MODELS` into ``out_dir`` where its sources changed.
+    """Build every FMU of the registry (:data:`orchestrator.registry.MODELS`) into ``out_dir`` where its sources changed.
 
     Parameters
     ----------
@@ -200,7 +193,8 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     except OSError as error:
         raise BuildError(f"cannot create the output folder {out_dir}: {error.strerror}") from None
     paths = {}
-    for model, (module, _) in MODELS.items():
+    for model, entry in MODELS.items():
+        module = entry.fmu_module
         files = bundle_files(source_dir, module)
         key = digest(source_dir, model, files, fmi)
         target = out_dir / f"{model}.fmu"

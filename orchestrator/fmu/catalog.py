@@ -1,5 +1,5 @@
 """What each FMU declares: its variables with causality, unit, start value and description."""
-from ..cosim.instance import read_description
+from ..cosim.instance import read_description, unit_of
 
 COLUMNS = ("name", "causality", "unit", "start", "description")
 
@@ -8,7 +8,7 @@ def variables(fmu_path):
     """One dict per variable of an FMU, in model-description order."""
     md = read_description(fmu_path)
     return [
-        dict(name=v.name, causality=v.causality, unit=v.unit or v.declaredType and v.declaredType.unit or "",
+        dict(name=v.name, causality=v.causality, unit=unit_of(v),
              start=v.start if v.start is not None else "", description=v.description or "")
         for v in md.modelVariables
     ]

@@ -13,20 +13,20 @@ outputs (``tau_*``, ``i_m*``) at t_{k+1} still see the input held from t_k.
 """
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy.integrate import solve_ivp
 
-from ..fmu.build import build_all
-from ..registry import LAWS
-from ..analysis.reference import measurements
-from ..cosim.results import _atomic_write, ensure_folder
+from fmus.controller import interface
 from fmus.plant import flexjoint
+from fmus.signals import names
+
+from .. import registry
+from ..cosim.results import _atomic_write, ensure_folder
+from ..fmu.build import build_all
 
 OPTIONS = dict(StartTime=0.0, StopTime=10.0, StepSize=0.01, RelTol=1e-6)
-PLANT_OUT = ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2", "H", "tau_1", "tau_2")
 
 
 def _inputs(model, t):
@@ -37,39 +37,36 @@ def _inputs(model, t):
          "q_m1": -1.0 + 1.1 * np.cos(0.5 * t), "q_m2": 1.0 - np.exp(-0.3 * t) * np.cos(1.2 * t)}
     dq = {"dq_l1": -0.5 * np.sin(0.5 * t), "dq_l2": np.exp(-0.3 * t) * (0.3 * np.cos(t) + np.sin(t)),
           "dq_m1": -0.55 * np.sin(0.5 * t), "dq_m2": np.exp(-0.3 * t) * (0.3 * np.cos(1.2 * t) + 1.2 * np.sin(1.2 * t))}
-    return {name: {**q, **dq}[name] for name in LAWS[model].INPUTS}
+    return {name: {**q, **dq}[name] for name in registry.model(model).equations.INPUTS}
 
 
 def _plant_reference(grid, u):
     P = flexjoint.PlantParameters()
     x, rows = np.zeros(8), []
     for k, t in enumerate(grid):
-        held = u[max(k - 1, 0)]
-        tau = flexjoint.motor_torque(P, *held)
-        xs = list(x)
-        rows.append([t, *xs[:4], *flexjoint.velocities(P, xs), flexjoint.hamiltonian(P, xs), *tau])
+        rows.append([t, *flexjoint.outputs(P, list(x), u[max(k - 1, 0)])])
         if k + 1 < len(grid):
             tau = flexjoint.motor_torque(P, *u[k])
             sol = solve_ivp(lambda _, z: flexjoint.derivatives(P, list(z), tau), (t, grid[k + 1]), x,
                             method="DOP853", rtol=1e-12, atol=1e-14)
             x = sol.y[:, -1]
-    return pd.DataFrame(rows, columns=["time", *PLANT_OUT])
+    return pd.DataFrame(rows, columns=["time", *names(flexjoint.OUTPUTS)])
 
 
 def _controller_reference(model, grid, y):
-    law = LAWS[model]
+    law = registry.model(model).equations
     P = law.Parameters()
     x_c, rows = np.zeros(len(law.STATES)), []
     for k, t in enumerate(grid):
         held = list(y[max(k - 1, 0)])
         xs = list(x_c)
-        rows.append([t, *law.control(P, xs, held), *xs, law.storage(P, xs, held)])
+        rows.append([t, *interface.outputs(law, P, xs, held)])
         if k + 1 < len(grid) and law.STATES:
             now = list(y[k])
             sol = solve_ivp(lambda _, z: law.state_derivative(P, list(z), now), (t, grid[k + 1]), x_c,
                             method="DOP853", rtol=1e-12, atol=1e-14)
             x_c = sol.y[:, -1]
-    return pd.DataFrame(rows, columns=["time", "i_m1", "i_m2", *law.STATES, "H_c"])
+    return pd.DataFrame(rows, columns=["time", *names(interface.output_signals(law))])
 
 
 def reference(model, options=OPTIONS):

@@ -13,8 +13,9 @@ from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
 from ..errors import FlexcosimError
+from ..cosim.resolve import ROLES
 from ..cosim.results import ensure_folder
-from ..cosim.system import ROLES, open_system
+from ..cosim.system import open_system
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -22,18 +23,19 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 
-def _system_facts(scenario, fmu_dir):
+def _system_facts(resolved, fmu_dir):
     """Links, FMU paths and typed parameters, checked by opening the system once."""
+    scenario = resolved.scenario
     if scenario.delay_steps:
         raise FlexcosimError(f"{scenario.source}: master.delay_steps = {scenario.delay_steps}: OSP and SSP "
                              f"systems cannot express a delay")
-    with open_system(scenario, fmu_dir) as system:
+    with open_system(resolved, fmu_dir) as system:
         facts = dict(links=list(system.links), paths={}, parameters={}, connectors={})
         for role in ROLES:
             inst = system.instance(role)
             facts["paths"][role] = inst.path
             facts["parameters"][role] = [(name, inst.variables[name].type, value)
-                                         for name, value in getattr(scenario, role).parameters.items()]
+                                         for name, value in resolved.component(role).values.items()]
             facts["connectors"][role] = [(v.name, v.causality, v.unit) for v in inst.variables.values()
                                          if v.causality in ("input", "output") and v.type == "Real"]
     return facts
@@ -50,9 +52,30 @@ def _xml(root):
     return b'<?xml version="1.0" encoding="utf-8"?>\n' + tostring(root, encoding="utf-8") + b"\n"
 
 
-def osp(scenario, out, fmu_dir="build/fmus"):
-    """Write ``out/OspSystemStructure.xml`` and the FMUs; return the XML path."""
-    facts = _system_facts(scenario, fmu_dir)
+def osp(resolved, out, fmu_dir="build/fmus"):
+    """Write an OSP system structure for libcosim: ``out/OspSystemStructure.xml`` and the FMUs.
+
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved.
+    out : path-like
+        The folder to write (created if missing).
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+
+    Returns
+    -------
+    pathlib.Path
+        The XML file.
+
+    Raises
+    ------
+    FlexcosimError
+        A delay (no OSP equivalent), or a scenario or FMU problem.
+    """
+    scenario = resolved.scenario
+    facts = _system_facts(resolved, fmu_dir)
     out = ensure_folder(out)
     root = Element("OspSystemStructure", {"xmlns": OSP_NS, "version": "0.1"})
     SubElement(root, "StartTime").text = repr(scenario.start_time)
@@ -109,11 +132,32 @@ def ssd_tree(scenario, facts):
     return root
 
 
-def ssp(scenario, out, fmu_dir="build/fmus"):
-    """Write the SSP archive ``out`` (a ``.ssp`` file): SystemStructure.ssd and resources/*.fmu."""
+def ssp(resolved, out, fmu_dir="build/fmus"):
+    """Write an SSP 1.0 archive: SystemStructure.ssd and resources/*.fmu.
+
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved.
+    out : path-like
+        The ``.ssp`` file to write.
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+
+    Returns
+    -------
+    pathlib.Path
+        The archive.
+
+    Raises
+    ------
+    FlexcosimError
+        A delay (no SSP equivalent), or a scenario or FMU problem.
+    """
     from xml.etree.ElementTree import register_namespace
 
-    facts = _system_facts(scenario, fmu_dir)
+    scenario = resolved.scenario
+    facts = _system_facts(resolved, fmu_dir)
     for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS)):
         register_namespace(prefix, ns)
     out = Path(out)

@@ -1,0 +1,46 @@
+"""What every controller FMU shares: its outputs and how its states advance (stdlib only).
+
+A law module (``pi_pbc``, ``sat_pbc``, ``sat_int_pbc``) gives the equations;
+this module assembles the controller's output vector from them once, for the
+FMU glue and for the references alike, and declares the options of the
+observer that advances the states over a communication step.
+"""
+import dataclasses
+
+from ..parameters import choice, param, require, require_choices
+from ..signals import COMMANDS, H_C
+
+
+@dataclasses.dataclass(frozen=True)
+class ObserverOptions:
+    """How a controller with states advances them over one communication step."""
+
+    observer_method: str = choice(
+        "rk4", ("rk4", "euler"),
+        "How the controller states advance over a step: 'rk4' (the ODE with inputs held)"
+        " or 'euler' (one explicit Euler update, as a digital controller)")
+    max_step: float = param(1e-3, "s", "Longest RK4 sub-step of observer_method 'rk4'")
+
+    def __post_init__(self):
+        require_choices(self)
+        require(self, ("max_step",))
+
+
+def output_signals(law):
+    """The controller's outputs: the commands, the states, H_c (the order of :func:`outputs`)."""
+    return COMMANDS + law.STATE_SIGNALS + (H_C,)
+
+
+def options(law):
+    """The FMU option classes of a law: :class:`ObserverOptions` when it has states, else none."""
+    return (ObserverOptions,) if law.STATES else ()
+
+
+def fmu_parameters(law):
+    """The controller FMU's parameter classes, in the order it declares them: the law's, then the options."""
+    return (law.Parameters,) + options(law)
+
+
+def outputs(law, P, x_c, y):
+    """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y``."""
+    return (*law.control(P, x_c, y), *x_c, law.storage(P, x_c, y))

@@ -1,0 +1,44 @@
+"""The signals that cross between the FMUs, declared once (stdlib only).
+
+A :class:`Signal` is a name, a unit and a description. The plant's outputs,
+the controllers' inputs and outputs, and every reader of results (master,
+references, cross-check, metrics, plots) take names and units from here or
+from the modules that build on it, so no unit is ever guessed from a name.
+"""
+import collections
+
+Signal = collections.namedtuple("Signal", "name unit description")
+Signal.__doc__ = "A signal of an FMU's interface: ``name``, ``unit`` (FMI unit string, '' for none), ``description``."
+
+#: Link and motor angles, the plant's position outputs and the controllers' measurements [rad].
+ANGLES = (
+    Signal("q_l1", "rad", "Link 1 angle"),
+    Signal("q_l2", "rad", "Link 2 angle, relative to link 1"),
+    Signal("q_m1", "rad", "Motor 1 angle (after the gear)"),
+    Signal("q_m2", "rad", "Motor 2 angle (after the gear)"),
+)
+#: Their rates [rad/s], in the order of :data:`ANGLES`.
+RATES = tuple(Signal("d" + s.name, "rad/s", f"Rate of the {s.description[0].lower()}{s.description[1:]}")
+              for s in ANGLES)
+#: The motor current commands [A]: controller outputs, plant inputs.
+COMMANDS = (
+    Signal("i_m1", "A", "Motor 1 current command"),
+    Signal("i_m2", "A", "Motor 2 current command"),
+)
+#: The controller's part of the closed-loop storage.
+H_C = Signal("H_c", "J", "Controller part of the closed-loop storage (see README)")
+
+
+def names(signals):
+    """The names of a sequence of signals, as a tuple."""
+    return tuple(s.name for s in signals)
+
+
+def measured(signals):
+    """The same signals as controller inputs: described as measurements of the plant output of that name."""
+    return tuple(Signal(s.name, s.unit, f"Measured {s.name}, from the plant output of that name") for s in signals)
+
+
+def state(name, unit):
+    """A controller state reported as an output."""
+    return Signal(name, unit, f"Controller state {name}")

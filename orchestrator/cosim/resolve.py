@@ -1,0 +1,173 @@
+"""From a validated scenario to typed parameters: the one place where parameters are checked.
+
+Every command that reads a scenario calls :func:`resolve` before it does
+anything else, so a bad parameter is rejected the same way, with the same
+message, by ``run``, ``sweep``, ``analyze``, ``export`` and ``paper``. The
+defaults and the checks are those of the FMUs themselves: the parameter
+dataclasses in ``fmus/`` (see :attr:`orchestrator.registry.Model.parameter_classes`).
+
+A component whose ``fmu`` is a path to a foreign ``.fmu`` has no registered
+equations; its parameters are checked against its model description when
+the system is opened.
+"""
+import dataclasses
+import difflib
+
+from fmus.controller.interface import ObserverOptions
+from fmus.parameters import ParameterError
+
+from .. import registry
+from .scenario import ScenarioError
+
+ROLES = ("plant", "controller")
+
+
+@dataclasses.dataclass(frozen=True)
+class ResolvedComponent:
+    """One component's parameters, typed and checked.
+
+    Attributes
+    ----------
+    role : str
+        ``"plant"`` or ``"controller"``.
+    model : registry.Model or None
+        The registered model, or None for a foreign FMU.
+    values : dict
+        The parameter values the scenario sets, to be set on the FMU (floats for Real parameters).
+    groups : dict
+        Parameter dataclass -> its instance, defaults filled in (empty for a foreign FMU).
+    """
+
+    role: str
+    model: object
+    values: dict
+    groups: dict
+
+    def get(self, parameter_class):
+        """The instance of one parameter dataclass (KeyError if the model has none)."""
+        return self.groups[parameter_class]
+
+
+@dataclasses.dataclass(frozen=True)
+class Resolved:
+    """A scenario with the typed parameters of its plant and controller.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The validated scenario.
+    plant, controller : ResolvedComponent
+    """
+
+    scenario: object
+    plant: ResolvedComponent
+    controller: ResolvedComponent
+
+    def component(self, role):
+        """The :class:`ResolvedComponent` of ``role``."""
+        return getattr(self, role)
+
+    @property
+    def law(self):
+        """The controller's law module, or None for a foreign controller FMU."""
+        model = self.controller.model
+        return model.equations if model else None
+
+    @property
+    def law_parameters(self):
+        """The controller's ``law.Parameters`` instance, or None for a foreign controller."""
+        return self.controller.groups.get(self.law.Parameters) if self.law else None
+
+    @property
+    def plant_parameters(self):
+        """The plant's ``PlantParameters`` instance, or None for a foreign plant."""
+        model = self.plant.model
+        return self.plant.groups.get(model.equations.PlantParameters) if model else None
+
+    @property
+    def observer(self):
+        """The controller's ``ObserverOptions``, or None for a stateless or foreign controller."""
+        return self.controller.groups.get(ObserverOptions)
+
+    @property
+    def set_point(self):
+        """q* = [q_ref1, q_ref2] of the controller (for a foreign one: as the scenario sets it, else None)."""
+        if self.law:
+            return [self.law_parameters.q_ref1, self.law_parameters.q_ref2]
+        values = self.controller.values
+        return [values["q_ref1"], values["q_ref2"]] if {"q_ref1", "q_ref2"} <= set(values) else None
+
+    @property
+    def saturation_bounds(self):
+        """The bounds of |u_i| of a saturated controller (None if its law has none)."""
+        law = self.law
+        return list(law.bounds(self.law_parameters)) if law and hasattr(law, "bounds") else None
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _resolve_component(scenario, role, problems):
+    component = getattr(scenario, role)
+    model = registry.model(component.fmu)
+    if model is None:
+        if not component.fmu.endswith(".fmu"):
+            problems.append(f"{scenario.source}: {role}.fmu: unknown model {component.fmu!r}; use one of "
+                            f"{', '.join(registry.names(role))} or a path to a .fmu file")
+        return ResolvedComponent(role, None, dict(component.parameters), {})
+    where = f"{scenario.source}: {role}.parameters"
+    if model.kind != role:
+        problems.append(f"{scenario.source}: {role}.fmu: {model.name} is a {model.kind} model, not a {role}")
+    fields = {f.name: (cls, f) for cls in model.parameter_classes for f in dataclasses.fields(cls)}
+    values, by_class = {}, {cls: {} for cls in model.parameter_classes}
+    for name, value in component.parameters.items():
+        if name not in fields:
+            close = difflib.get_close_matches(name, list(fields), n=3, cutoff=0.6)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            problems.append(f"{where}.{name}: {model.name} ({role}) has no parameter {name!r}{hint}")
+            continue
+        cls, field = fields[name]
+        if isinstance(field.default, str):
+            ok, kind = isinstance(value, str), "String"
+        else:
+            ok, kind = _is_number(value), "Real"
+        if not ok:
+            problems.append(f"{where}.{name}: {model.name} ({role}): {name} is {kind}, "
+                            f"got {type(value).__name__} {value!r}")
+            continue
+        values[name] = value if kind == "String" else float(value)
+        by_class[cls][name] = values[name]
+    groups = {}
+    for cls, given in by_class.items():
+        try:
+            groups[cls] = cls(**given)
+        except ParameterError as error:
+            named = [n for n in error.names if n in given] or list(error.names[:1]) or ["?"]
+            problems.append(f"{where}.{named[0]}: {model.name} ({role}): {error}")
+    return ResolvedComponent(role, model, values, groups)
+
+
+def resolve(scenario):
+    """Check and type every parameter of a scenario's plant and controller.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario (:func:`orchestrator.cosim.scenario.validate`).
+
+    Returns
+    -------
+    Resolved
+
+    Raises
+    ------
+    ScenarioError
+        Listing every unknown parameter, wrongly typed value and violated
+        model condition, each naming the file, the key and the component.
+    """
+    problems = []
+    parts = {role: _resolve_component(scenario, role, problems) for role in ROLES}
+    if problems:
+        raise ScenarioError(problems)
+    return Resolved(scenario, parts["plant"], parts["controller"])
