@@ -1,2 +1,13 @@
-"""flexcosim: the paper's flexible-joint robot and its PBCs as FMI co-simulation components."""
+"""flexcosim: the paper's flexible-joint robot and its PBCs as FMI co-simulation components.
+
+The Python API (see :mod:`orchestrator.api`)::
+
+    import orchestrator as fc
+    scenario = fc.load("scenarios/paper_c1.toml", {"stop_time": 2.0})
+    results = fc.run(scenario)                 # results.table: a DataFrame, units in .attrs["units"]
+    fc.analyze(scenario)["max_stable_step"]    # [s]
+"""
+from .api import analyze, load, override, run, sweep
+
 __version__ = "0.1.0"
+__all__ = ["load", "override", "run", "sweep", "analyze", "__version__"]

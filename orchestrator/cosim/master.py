@@ -32,7 +32,7 @@ import time as clock
 import numpy as np
 import pandas as pd
 
-from .instance import FmuError
+from .instance import FmuError, unit_of
 from .results import Results
 
 
@@ -129,6 +129,11 @@ def run(system, scenario):
     wall = clock.perf_counter() - started
     table = pd.DataFrame(rows[:n_rows], columns=["time"] + [f"plant.{n}" for n in p_out]
                          + [f"controller.{n}" for n in c_out])
+    units = {"time": "s"}
+    for role, inst, names in (("plant", plant, p_out), ("controller", controller, c_out)):
+        units.update({f"{role}.{n}": unit_of(inst.variables[n]) for n in names})
+    table.attrs["units"] = units
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time)
+                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time,
+                units=units)
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)

@@ -144,7 +144,8 @@ def _resolve_component(scenario, role, problems):
             groups[cls] = cls(**given)
         except ParameterError as error:
             named = [n for n in error.names if n in given] or list(error.names[:1]) or ["?"]
-            problems.append(f"{where}.{named[0]}: {model.name} ({role}): {error}")
+            reason = str(error).removeprefix(f"{cls.__name__}: ")
+            problems.append(f"{where}.{named[0]}: {model.name} ({role}): {reason}")
     return ResolvedComponent(role, model, values, groups)
 
 

@@ -1,0 +1,166 @@
+"""The Python API for notebooks and scripts: load a scenario, override keys, run, sweep, analyze.
+
+Each function takes a validated :class:`~orchestrator.cosim.scenario.Scenario`
+and resolves its parameters once (:func:`orchestrator.cosim.resolve.resolve`),
+so bad input raises the same :class:`~orchestrator.errors.FlexcosimError`
+that the command line prints. Heavy modules are imported on first use.
+"""
+from pathlib import Path
+
+DEFAULT_FMUS = Path("build") / "fmus"
+
+
+def load(path, overrides=None):
+    """Read and validate a scenario file, with optional overrides.
+
+    Parameters
+    ----------
+    path : path-like
+        A scenario TOML file.
+    overrides : dict, optional
+        Dotted keys and their values, e.g. ``{"controller.step": 0.01}``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        Every problem of the file or of the overrides, each naming the key.
+    """
+    from .cosim.resolve import resolve
+    from .cosim.scenario import load as load_file
+
+    scenario = load_file(path)
+    scenario = override(scenario, overrides) if overrides else scenario
+    resolve(scenario)
+    return scenario
+
+
+def override(scenario, values):
+    """A copy of a scenario with dotted keys set, validated and resolved again.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    values : dict
+        Dotted keys and their values, e.g. ``{"controller.parameters.observer_method": "euler"}``.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        An override that makes the scenario invalid.
+    """
+    from .cosim.resolve import resolve
+    from .cosim.scenario import apply, validate
+
+    raw = scenario.raw
+    for key, value in values.items():
+        raw = apply(raw, key, value)
+    changed = validate(raw, scenario.source)
+    resolve(changed)
+    return changed
+
+
+def run(scenario, out=None, fmu_dir=None, figures=True):
+    """Run one scenario as a co-simulation.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out : path-like, optional
+        Folder for ``<name>.csv``, ``<name>.json`` and (with ``figures``) the
+        figures; None writes nothing.
+    fmu_dir : path-like, optional
+        Where flexcosim's own FMUs are built (built there if missing); default :data:`DEFAULT_FMUS`.
+    figures : bool
+        Write the figures when ``out`` is given.
+
+    Returns
+    -------
+    Results
+        ``table`` is a DataFrame with one column per signal and
+        ``table.attrs["units"]`` mapping each column to its unit;
+        ``info["metrics"]`` holds the run's metrics.
+
+    Raises
+    ------
+    FlexcosimError
+        A scenario, FMU or output-folder problem.
+    """
+    from .cosim import master
+    from .cosim.resolve import resolve
+    from .cosim.system import declared_set_point, open_system
+    from .experiments import metrics, runs
+
+    resolved = resolve(scenario)
+    fmu_dir = DEFAULT_FMUS if fmu_dir is None else fmu_dir
+    if out is not None:
+        return runs.run(resolved, out, fmu_dir, figures)[0]
+    with open_system(resolved, fmu_dir) as system:
+        res = master.run(system, scenario)
+        res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+    res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller.model)
+    return res
+
+
+def sweep(scenario, out, fmu_dir=None, jobs=1):
+    """Run every point of a scenario's ``[sweep]``, resuming finished runs.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a ``[sweep]`` table.
+    out : path-like
+        Folder for one CSV and JSON per run, ``summary.csv`` and the figure.
+    fmu_dir : path-like, optional
+        Where flexcosim's own FMUs are built; default :data:`DEFAULT_FMUS`.
+    jobs : int
+        Parallel worker processes.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run: the swept values, the status and the metrics.
+
+    Raises
+    ------
+    FlexcosimError
+        A bad value in any run (named), an FMU or output-folder problem.
+    """
+    from .experiments import runs
+
+    return runs.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, jobs, log=lambda line: None)
+
+
+def analyze(scenario, scan=True):
+    """The linear sampled-data analysis of a scenario's loop at the set point.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with flexcosim's own plant and controller.
+    scan : bool
+        Search for ``max_stable_step``.
+
+    Returns
+    -------
+    dict
+        Gain conditions, eigenvalues, ``hurwitz``, ``spectral_radius`` at the
+        controller step and ``max_stable_step`` [s]; see
+        :func:`orchestrator.analysis.sampled_data.analyze`.
+
+    Raises
+    ------
+    ScenarioError
+        Bad parameters, or models that the analysis does not know.
+    """
+    from .analysis.sampled_data import analyze as analyze_resolved
+    from .cosim.resolve import resolve
+
+    return analyze_resolved(resolve(scenario), scan)
