@@ -7,12 +7,13 @@ import pytest
 from fmus.controller import pi_pbc, sat_int_pbc, sat_pbc
 from fmus.numerics import dopri5_integrate, euler_step, rk4_integrate
 from fmus.plant import flexjoint
+from fmus.signals import ANGLES, RATES, names
 from orchestrator.cosim.instance import FmuError, FmuInstance
+from orchestrator.registry import MODELS
 
-Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
-DQ = ["dq_l1", "dq_l2", "dq_m1", "dq_m2"]
-PLANT_OUT = Q + DQ + ["H", "tau_1", "tau_2"]
-LAWS = {"PiPbc": pi_pbc, "SatPbc": sat_pbc, "SatIntPbc": sat_int_pbc}
+Q, DQ = list(names(ANGLES)), list(names(RATES))
+PLANT_OUT = list(names(flexjoint.OUTPUTS))
+LAWS = {name: m.equations for name, m in MODELS.items() if m.kind == "controller"}
 
 
 @pytest.fixture
