@@ -10,7 +10,7 @@ import pytest
 
 from fmus.controller import sat_pbc
 from orchestrator.registry import MODELS
-from orchestrator.fmu.build import BuildError, build_all, built_digest, default_sources
+from orchestrator.fmu.build import BuildError, build_all, built_digest, default_sources, source_digest
 from orchestrator.cosim.instance import FmuInstance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,6 +39,11 @@ def test_rebuilds_only_the_fmus_whose_sources_changed(tmp_path):
     rebuilt = {line.split()[0] for line in log if " built " in line}
     assert rebuilt == {"SatIntPbc"}
     assert built_digest(out / "SatIntPbc.fmu") != first["SatIntPbc"]
+
+
+def test_source_digest_is_the_digest_the_build_gives(fmu_paths):
+    assert {m: source_digest(m) for m in MODELS} == {m: built_digest(p) for m, p in fmu_paths.items()}
+    assert len(set(source_digest(m) for m in MODELS)) == len(MODELS)
 
 
 def test_missing_sources_give_a_clear_error(tmp_path):

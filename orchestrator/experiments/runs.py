@@ -9,16 +9,68 @@ import pandas as pd
 
 from . import metrics, plots
 from ..cosim import master, results
-from ..fmu.build import built_digest
+from ..fmu.build import built_digest, source_digest
 from ..cosim.resolve import resolve
 from ..cosim.scenario import expand, validate
 from ..cosim.system import declared_set_point, fmu_files, open_system
 
 
-def spec_hash(scenario, fmu_dir):
-    """Hash of everything that determines a run's table: its raw scenario and the FMUs' build digests."""
-    digests = [built_digest(scenario.fmu_path(role, fmu_dir)) or "" for role in ("plant", "controller")]
-    text = json.dumps([scenario.raw, digests], sort_keys=True, default=str)
+def fmu_digests(scenario, fmu_dir):
+    """The digests of the FMUs a run of ``scenario`` uses, known before anything is built.
+
+    A run builds flexcosim's own models from the installed sources first, so
+    theirs is the digest of those sources; a foreign ``.fmu`` keeps the digest
+    it carries.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+
+    Returns
+    -------
+    tuple of str
+        The plant's and the controller's digest ("" for a foreign FMU that carries none).
+
+    Raises
+    ------
+    BuildError
+        The FMU sources are incomplete or the FMI runtime is not installed.
+    """
+    return tuple(_digest(scenario, role, fmu_dir) for role in ("plant", "controller"))
+
+
+def _digest(scenario, role, fmu_dir):
+    fmu = getattr(scenario, role).fmu
+    if fmu.endswith(".fmu"):  # foreign: flexcosim does not build it
+        return built_digest(scenario.fmu_path(role, fmu_dir)) or ""
+    return source_digest(fmu, scenario.fmi_version)
+
+
+def spec_hash(scenario, fmu_dir, digests=None):
+    """Hash of everything that determines a run's table: its raw scenario and its FMUs' digests.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+    digests : tuple of str, optional
+        :func:`fmu_digests` of the scenario, when the caller already has them.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits.
+
+    Raises
+    ------
+    BuildError
+        As :func:`fmu_digests`.
+    """
+    digests = fmu_digests(scenario, fmu_dir) if digests is None else digests
+    text = json.dumps([scenario.raw, list(digests)], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -114,6 +114,41 @@ def digest(source_dir, model, files, fmi=2):
     return h.hexdigest()[:16]
 
 
+def _bundle(source_dir, model, fmi):
+    """The files bundled into ``model``'s FMU and the digest they give it."""
+    files = bundle_files(source_dir, MODELS[model].fmu_module)
+    return files, digest(source_dir, model, files, fmi)
+
+
+def source_digest(model, fmi=2):
+    """The digest that :func:`build_all` gives ``model``'s FMU when built from the installed sources now.
+
+    It is the digest :func:`built_digest` reads back from an up-to-date FMU,
+    known without building anything.
+
+    Parameters
+    ----------
+    model : str
+        A model name of :data:`orchestrator.registry.MODELS`.
+    fmi : int
+        FMI version, 2 or 3.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    BuildError
+        The sources are incomplete or the FMI runtime is not installed.
+    KeyError
+        ``model`` is not a registered model.
+    """
+    source_dir = default_sources()
+    _check_sources(source_dir, fmi)
+    return _bundle(source_dir, model, fmi)[1]
+
+
 def built_digest(fmu_path):
     """The digest an existing FMU was built from, or None."""
     try:
@@ -194,14 +229,12 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
         raise BuildError(f"cannot create the output folder {out_dir}: {error.strerror}") from None
     paths = {}
     for model, entry in MODELS.items():
-        module = entry.fmu_module
-        files = bundle_files(source_dir, module)
-        key = digest(source_dir, model, files, fmi)
+        files, key = _bundle(source_dir, model, fmi)
         target = out_dir / f"{model}.fmu"
         if not force and built_digest(target) == key:
             status = "up to date"
         else:
-            _build_one(model, module, source_dir, files, key, out_dir, fmi)
+            _build_one(model, entry.fmu_module, source_dir, files, key, out_dir, fmi)
             status = "built"
         paths[model] = target
         if log:
