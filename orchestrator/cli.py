@@ -47,7 +47,7 @@ def _run(args):
 
 
 def _sweep(args):
-    from .experiments.runs import sweep
+    from .experiments.sweeps import sweep
 
     summary = sweep(_resolved(args).scenario, args.out, args.fmus, args.jobs)
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")

@@ -2,7 +2,7 @@
 import pandas as pd
 
 from conftest import scenario
-from orchestrator.experiments import runs
+from orchestrator.experiments import sweeps
 from orchestrator.cosim.scenario import validate
 
 
@@ -11,7 +11,7 @@ def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):
     raw["sweep"] = {"controller.step": [0.001, 0.004], "controller.parameters.observer_method": ["euler", "rk4"]}
     study = validate(raw, "sweep.toml")
     log = []
-    summary = runs.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append)
+    summary = sweeps.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append)
     assert log[-1] == "t: 4 runs, 0 already finished, 4 to run"
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["summary.csv"] + [f"t-00{i}.csv" for i in range(4)]
     assert list(summary["controller.step"]) == [0.001, 0.001, 0.004, 0.004]
@@ -20,15 +20,15 @@ def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):
     assert pd.read_csv(tmp_path / "summary.csv").shape == summary.shape
 
     log.clear()
-    again = runs.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append)
+    again = sweeps.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append)
     assert log[-1] == "t: 4 runs, 4 already finished, 0 to run"
     pd.testing.assert_frame_equal(again, summary)
 
     (tmp_path / "t-002.json").unlink()
     log.clear()
-    runs.sweep(study, tmp_path, fmu_dir, jobs=1, log=log.append)
+    sweeps.sweep(study, tmp_path, fmu_dir, jobs=1, log=log.append)
     assert log[-1] == "t: 4 runs, 3 already finished, 1 to run"
     changed = validate({**raw, "stop_time": 0.1}, "sweep.toml")
     log.clear()
-    runs.sweep(changed, tmp_path, fmu_dir, jobs=2, log=log.append)
+    sweeps.sweep(changed, tmp_path, fmu_dir, jobs=2, log=log.append)
     assert log[-1] == "t: 4 runs, 0 already finished, 4 to run"  # a changed scenario is not reused

@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import runs, study
+from . import runs, study, sweeps
 from ..analysis import sampled_data as analysis
 from ..errors import FlexcosimError
 from ..cosim.results import _atomic_write, ensure_folder
@@ -64,7 +64,7 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
                                  spectral_radius_1ms=f"{a['spectral_radius']:.6f}",
                                  max_stable_step=a["max_stable_step"],
                                  decoupled=", ".join(a["decoupled_states"])))
-    summary = runs.sweep(step_study, out / STUDY, fmu_dir, jobs, log)
+    summary = sweeps.sweep(step_study, out / STUDY, fmu_dir, jobs, log)
     compared = study.compare(step_study, summary)
     bounds = study.limits(compared)
     probes = []
