@@ -133,9 +133,9 @@ def sweep(scenario, out, fmu_dir=None, jobs=1):
     FlexcosimError
         A bad value in any run (named), an FMU or output-folder problem.
     """
-    from .experiments import runs
+    from .experiments import sweeps
 
-    return runs.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, jobs, log=lambda line: None)
+    return sweeps.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, jobs, log=lambda line: None)
 
 
 def analyze(scenario, scan=True):
