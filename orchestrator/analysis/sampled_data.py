@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 from scipy.linalg import expm
+from threadpoolctl import threadpool_limits
 
 from fmus.controller.interface import ObserverOptions
 from fmus.plant import flexjoint
@@ -213,6 +214,13 @@ def analyze(resolved, scan=True):
     ScenarioError
         The scenario does not use flexcosim's own plant and controller.
     """
+    # The matrices are at most about 20 x 20: BLAS threads only add synchronisation, and they
+    # oversubscribe the cores while sweep workers run (measured: 1.34 s against 0.64 s under load).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _analyze(resolved, scan)
+
+
+def _analyze(resolved, scan):
     scenario = resolved.scenario
     law, law_P, plant_P, observer = loop_parameters(resolved)
     method, max_step = observer.observer_method, observer.max_step
