@@ -36,7 +36,7 @@ from .instance import FmuError, unit_of
 from .results import Results
 
 
-def run(system, scenario):
+def run(system, scenario, stop=None):
     """Run the co-simulation of an opened :class:`~orchestrator.system.System`.
 
     Parameters
@@ -45,6 +45,9 @@ def run(system, scenario):
         Initialised plant and controller.
     scenario : Scenario
         Steps, algorithm, delay, stop time, output interval.
+    stop : StopRequest, optional
+        Looked at before every sample (:func:`orchestrator.cosim.interrupts.deferred`): a stop
+        signal ends the run there, with the FMUs between calls.
 
     Returns
     -------
@@ -88,6 +91,8 @@ def run(system, scenario):
     j = 0  # plant step index: t_j = t0 + j h_p
     try:
         for k in range(n_plant + 1):
+            if stop:
+                stop.raise_if_set()
             t_k = t0 + j * h_p
             y = read_plant()
             if jacobi:  # the controller's output before it sees y(t_k)

@@ -3,7 +3,8 @@ import hashlib
 import json
 
 from . import metrics, plots
-from ..cosim import master, results
+from ..cosim import interrupts, master, results
+from ..errors import FlexcosimError
 from ..fmu.build import built_digest, source_digest
 from ..cosim.system import declared_set_point, open_system
 
@@ -67,8 +68,32 @@ def spec_hash(scenario, fmu_dir, digests=None):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+class PostprocessError(FlexcosimError):
+    """A finished run's data are written, but some of its metrics or figures failed; ``failures`` names them."""
+
+    def __init__(self, name, failures):
+        self.failures = dict(failures)
+        lines = [f"{what}: {type(error).__name__}: {error}" for what, error in self.failures.items()]
+        super().__init__("\n  ".join([f"{name}: the results are written, but these failed:"] + lines))
+
+    def __reduce__(self):  # so that it survives the trip back from a sweep worker
+        return _postprocess_error, (str(self),)
+
+
+def _postprocess_error(message):
+    error = PostprocessError.__new__(PostprocessError)
+    FlexcosimError.__init__(error, message)
+    error.failures = {}
+    return error
+
+
 def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
-    """Run one scenario end to end: the co-simulation, its metrics, its files.
+    """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
+
+    The CSV and the JSON are written as soon as the simulation ends, so that a
+    metric or a figure that fails afterwards loses nothing; the JSON is then
+    rewritten with the metrics. SIGINT and SIGTERM stop the simulation between
+    samples, and nothing is written then.
 
     Parameters
     ----------
@@ -89,18 +114,35 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     Raises
     ------
     FlexcosimError
-        A scenario, FMU or output-folder problem.
+        A scenario, FMU or output-folder problem, before anything is written.
+    PostprocessError
+        The data are written, but a metric or a figure failed (each named).
+    Interrupted
+        A stop signal arrived during the simulation; nothing was written.
     """
     scenario = resolved.scenario
-    with open_system(resolved, fmu_dir) as system:
-        res = master.run(system, scenario)
-        q_ref = resolved.set_point or declared_set_point(system.controller)
-    res.info["q_ref"] = q_ref
-    res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
-    res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
     out_dir = results.ensure_folder(out_dir)
-    if figures:
-        plots.positions(res, out_dir / f"{res.name}_positions.png", q_ref)
-        plots.control(res, out_dir / f"{res.name}_control.png", resolved.saturation_bounds)
+    with interrupts.deferred() as stop:
+        with open_system(resolved, fmu_dir) as system:
+            res = master.run(system, scenario, stop)
+            res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+        res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
+        results.write(res, out_dir)
+    q_ref, failures = res.info["q_ref"], {}
+    try:
+        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
+    except Exception as error:  # noqa: BLE001 - reported by name below, with the data kept
+        failures["metrics"] = error
+        res.info["metrics"] = {}
+    res.info["postprocess_failures"] = sorted(failures)
     results.write(res, out_dir)
+    figure_jobs = {f"{res.name}_positions.png": lambda path: plots.positions(res, path, q_ref),
+                   f"{res.name}_control.png": lambda path: plots.control(res, path, resolved.saturation_bounds)}
+    for file_name, draw in figure_jobs.items() if figures else ():
+        try:
+            draw(out_dir / file_name)
+        except Exception as error:  # noqa: BLE001 - as above
+            failures[file_name] = error
+    if failures:
+        raise PostprocessError(res.name, failures)
     return res, res.info["metrics"]
