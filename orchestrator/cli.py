@@ -140,16 +140,19 @@ def make_parser():
 
 def main(argv=None):
     args = make_parser().parse_args(argv)
-    from .errors import FlexcosimError
+    from .errors import FlexcosimError, PostprocessError
 
     try:
         return args.handler(args) or 0
+    except PostprocessError as error:
+        print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
+        return 3
     except FlexcosimError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         print(f"flexcosim {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(interrupt, "signum", 2)
 
 
 if __name__ == "__main__":

@@ -3,3 +3,7 @@
 
 class FlexcosimError(Exception):
     """Base of every error caused by bad input or a failed build."""
+
+
+class PostprocessError(FlexcosimError):
+    """A finished run's data are written, but some of its metrics or figures failed (the message names them)."""

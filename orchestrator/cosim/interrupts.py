@@ -69,7 +69,8 @@ def deferred():
         yield current.__self__
         return
     request = StopRequest()
-    previous = {s: signal.signal(s, request._handle) for s in STOP_SIGNALS}
+    # a signal the process was told to ignore (nohup, a background job of a script) stays ignored
+    previous = {s: signal.signal(s, request._handle) for s in STOP_SIGNALS if signal.getsignal(s) != signal.SIG_IGN}
     try:
         yield request
     finally:

@@ -4,7 +4,7 @@ import json
 
 from . import metrics, plots
 from ..cosim import interrupts, master, results
-from ..errors import FlexcosimError
+from ..errors import PostprocessError
 from ..fmu.build import built_digest, source_digest
 from ..cosim.system import declared_set_point, open_system
 
@@ -68,25 +68,6 @@ def spec_hash(scenario, fmu_dir, digests=None):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-class PostprocessError(FlexcosimError):
-    """A finished run's data are written, but some of its metrics or figures failed; ``failures`` names them."""
-
-    def __init__(self, name, failures):
-        self.failures = dict(failures)
-        lines = [f"{what}: {type(error).__name__}: {error}" for what, error in self.failures.items()]
-        super().__init__("\n  ".join([f"{name}: the results are written, but these failed:"] + lines))
-
-    def __reduce__(self):  # so that it survives the trip back from a sweep worker
-        return _postprocess_error, (str(self),)
-
-
-def _postprocess_error(message):
-    error = PostprocessError.__new__(PostprocessError)
-    FlexcosimError.__init__(error, message)
-    error.failures = {}
-    return error
-
-
 def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
@@ -144,5 +125,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
         except Exception as error:  # noqa: BLE001 - as above
             failures[file_name] = error
     if failures:
-        raise PostprocessError(res.name, failures)
+        lines = [f"{what}: {type(error).__name__}: {error}" for what, error in failures.items()]
+        raise PostprocessError("\n  ".join([f"{res.name}: the results are written to {out_dir}, "
+                                            f"but these failed:"] + lines))
     return res, res.info["metrics"]

@@ -8,16 +8,19 @@ writes ``summary.csv`` and the sweep figure, on the client. :func:`sweep`
 chains the three with a local process pool and a progress bar.
 """
 import concurrent.futures
-import contextlib
+import ctypes
 import dataclasses
 import json
 import multiprocessing
+import signal
+import sys
 from pathlib import Path
 
 import pandas as pd
 
 from . import metrics, plots
 from .runs import fmu_digests, run, spec_hash
+from ..cosim import interrupts
 from ..cosim.resolve import resolve
 from ..cosim.results import _atomic_write, ensure_folder, read
 from ..cosim.scenario import expand, validate
@@ -138,7 +141,15 @@ def _worker(raw, source, out_dir, fmu_dir):
     return scenario.name, res.status, m
 
 
-def execute(specs, executor, progress=None):
+def _worker_init():
+    """Worker processes leave Ctrl-C to the sweep, and die with it even when it is killed."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def execute(specs, executor, progress=None, stop=None, abort=None):
     """Run specs on an executor and collect their results as they complete.
 
     Each worker writes its own run's CSV and JSON into ``spec.out_dir``; it
@@ -153,6 +164,10 @@ def execute(specs, executor, progress=None):
         It is not shut down.
     progress : callable, optional
         Called with each result as it arrives.
+    stop : StopRequest, optional
+        Looked at every 0.1 s (:func:`orchestrator.cosim.interrupts.deferred`).
+    abort : callable, optional
+        Called first when the runs end early (an error or a stop signal), e.g. to kill the workers.
 
     Returns
     -------
@@ -163,17 +178,27 @@ def execute(specs, executor, progress=None):
     ------
     Exception
         The first error a worker raised; the runs not yet started are cancelled.
+    Interrupted
+        A stop signal arrived; the runs not yet started are cancelled.
     """
     futures = [executor.submit(_worker, s.raw, s.source, s.out_dir, s.fmu_dir) for s in specs]
-    done = []
+    done, waiting = [], set(futures)
     try:
-        for future in concurrent.futures.as_completed(futures):
-            done.append(future.result())
-            if progress:
-                progress(done[-1])
-    finally:
-        for future in futures:  # after an error or an interrupt, start no further runs
+        while waiting:
+            finished, waiting = concurrent.futures.wait(waiting, timeout=0.1,
+                                                        return_when=concurrent.futures.FIRST_COMPLETED)
+            for future in finished:
+                done.append(future.result())
+                if progress:
+                    progress(done[-1])
+            if stop:
+                stop.raise_if_set()
+    except BaseException:
+        if abort:
+            abort()
+        for future in futures:  # start no further runs
             future.cancel()
+        raise
     return done
 
 
@@ -252,12 +277,25 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
         f"{len(pending)} to run")
     done = []
     if pending:
-        context = multiprocessing.get_context("spawn")
-        owned = (concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=context)
-                 if executor is None else contextlib.nullcontext(executor))  # a caller's executor stays open
-        with owned as pool, tqdm(total=len(pending), desc=scenario.name, unit="run") as bar:
-            done = execute(pending, pool, lambda _: bar.update())
+        pool = executor or concurrent.futures.ProcessPoolExecutor(
+            max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+        abort = None if executor else lambda: _kill(pool)  # our own workers stop now, not after their runs
+        with interrupts.deferred() as stop, tqdm(total=len(pending), desc=scenario.name, unit="run") as bar:
+            done = execute(pending, pool, lambda _: bar.update(), stop, abort)
+        if executor is None:  # a caller's executor stays open
+            pool.shutdown()
     return summarize(scenario, planned, done)
+
+
+def _kill(pool):
+    """Kill a process pool's workers at once; a killed run leaves no JSON, so it is never taken as finished.
+
+    The pool then fails its pending futures itself; waiting for that before they
+    are cancelled avoids Python 3.11's InvalidStateError on cancelled futures.
+    """
+    for process in list((pool._processes or {}).values()):  # the executor has no public handle on them
+        process.kill()
+    pool.shutdown(wait=True)
 
 
 def _sweep_figures(scenario, summary, out_dir):
