@@ -14,7 +14,8 @@ h_zeta_max_increase    largest rise max_{t2 >= t1} (S(t2) - S(t1)) of S = H + H_
                        a passivity violation caused by sampling (0 when S never rises)
 activity_ratio         tv of i_m over the second half of the run / tv over the first   1
 converging             not diverged, finite controller states, and activity_ratio <    bool
-                       0.75 (or no activity left): the loop's motion is dying out
+                       CONVERGING_RATIO (or no activity left): the loop's motion is
+                       dying out
 diverged               the run stopped on a non-finite or runaway plant output         bool
 =====================  ==============================================================  =====
 
@@ -33,6 +34,7 @@ from fmus.signals import ANGLES, COMMANDS as _COMMANDS
 
 COMMANDS = tuple(f"controller.{s.name}" for s in _COMMANDS)
 LINKS = tuple(f"plant.{s.name}" for s in ANGLES[:2])
+CONVERGING_RATIO = 0.75  # a run converges when its activity_ratio is below this
 
 
 def _tv(frame):
@@ -98,7 +100,8 @@ def compute(results, q_ref, model=None):
     middle = 0.5 * (t[0] + t[-1])
     second, first = _tv(table[t >= middle]), _tv(table[t <= middle])
     out["activity_ratio"] = second / first if first > 0 else (0.0 if second == 0 else math.inf)
-    out["converging"] = bool(not results.diverged and finite and (out["activity_ratio"] < 0.75 or second < 1e-9))
+    dying_out = out["activity_ratio"] < CONVERGING_RATIO or second < 1e-9
+    out["converging"] = bool(not results.diverged and finite and dying_out)
     out["diverged"] = bool(results.diverged)
     out["diverged_at"] = results.diverged_at
     return out
