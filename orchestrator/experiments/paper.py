@@ -17,7 +17,13 @@ _SHOWN = ("final_error_l1", "final_error_l2", "overshoot_l2", "settling_time_l2"
 
 
 def default_scenarios():
-    """The checkout's ``scenarios/`` folder."""
+    """The checkout's ``scenarios/`` folder.
+
+    Returns
+    -------
+    pathlib.Path
+        ``scenarios/`` beside the ``orchestrator`` package (it exists in a source checkout only).
+    """
     return Path(__file__).resolve().parents[2] / "scenarios"
 
 
@@ -33,7 +39,38 @@ def _markdown(frame, floatfmt=".4g"):
 
 
 def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
-    """Run everything and write ``out/report.md``; return its path."""
+    """Run the paper's experiments and the step study, and write ``out/report.md``.
+
+    Every experiment runs (CSV, JSON, figures) and is analysed with each
+    observer method; the step study's sweep runs into ``out/step_study/``,
+    its runs are compared with the sampled-data prediction
+    (``out/step_study_comparison.csv``), and each unstable window between
+    grid points is probed by one more run.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder (created if missing).
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built (built there if needed).
+    jobs : int
+        Parallel runs of the sweep.
+    scenarios_dir : path-like, optional
+        Folder holding the experiments' and the study's TOML files
+        (default: :func:`default_scenarios`).
+    log : callable
+        Called with one progress line per experiment and per sweep.
+
+    Returns
+    -------
+    pathlib.Path
+        The path of ``report.md``.
+
+    Raises
+    ------
+    FlexcosimError
+        A scenario is missing or invalid, or an FMU or output-folder problem.
+    """
     scenarios_dir = Path(scenarios_dir) if scenarios_dir else default_scenarios()
     missing = [n for n in EXPERIMENTS + (STUDY,) if not (scenarios_dir / f"{n}.toml").is_file()]
     if missing:
