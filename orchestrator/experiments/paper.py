@@ -1,9 +1,12 @@
 """``flexcosim paper``: the paper's experiments, the sampling study, and report.md with figures."""
+import dataclasses
 from pathlib import Path
 
 import pandas as pd
 
-from . import runs, study
+from fmus.plant.flexjoint import InitialState
+
+from . import metrics, runs, study
 from ..analysis import sampled_data as analysis
 from ..errors import FlexcosimError
 from ..cosim.results import _atomic_write, ensure_folder
@@ -11,9 +14,11 @@ from ..cosim.resolve import resolve
 from ..cosim.scenario import apply, expand, load, validate
 
 EXPERIMENTS = ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc")
+C1, PROP3 = "paper_c1", "paper_int"  # the experiments the report's prose compares
 STUDY = "step_study"
-_SHOWN = ("final_error_l1", "final_error_l2", "overshoot_l2", "settling_time_l2", "iae_l1", "iae_l2",
-          "max_abs_i_m1", "max_abs_i_m2", "tv_i_m1", "tv_i_m2", "h_zeta_max_increase", "converging")
+PROBE_FACTOR = 1.1  # an unstable window between grid points is probed at this multiple of max_stable_step
+_SHOWN = ("final_error_l1", "final_error_l2", "overshoot_l2", "settling_time_l1", "settling_time_l2", "iae_l1",
+          "iae_l2", "max_abs_i_m1", "max_abs_i_m2", "tv_i_m1", "tv_i_m2", "h_zeta_max_increase", "converging")
 
 
 def default_scenarios():
@@ -98,14 +103,15 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
                                  else "VIOLATED", hurwitz=a["hurwitz"],
                                  slowest_eigenvalue=max(e[0] for e in a["eigenvalues"] if
                                                         abs(e[0]) > 1e-12 or abs(e[1]) > 1e-12),
-                                 spectral_radius_1ms=f"{a['spectral_radius']:.6f}",
+                                 controller_step=a["controller_step"],
+                                 spectral_radius=f"{a['spectral_radius']:.6f}",
                                  max_stable_step=a["max_stable_step"],
                                  decoupled=", ".join(a["decoupled_states"])))
     summary = runs.sweep(step_study, out / STUDY, fmu_dir, jobs, log)
     compared = study.compare(step_study, summary)
     bounds = study.limits(compared)
     probes = []
-    for controller, method, step, base in study.probe_steps(step_study, bounds):
+    for controller, method, step, base in study.probe_steps(step_study, bounds, PROBE_FACTOR):
         raw = apply(apply(base.raw, "controller.step", step), "name", f"probe_{controller}_{method}_{step:g}")
         point = validate(raw, f"{base.source} [probe]")
         resolved = resolve(point)
@@ -117,12 +123,70 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
     probes = pd.DataFrame(probes)
     _atomic_write(out / "step_study_comparison.csv", lambda h: compared.to_csv(h, index=False))
     report = out / "report.md"
+    facts = _facts(experiments)
     _atomic_write(report, lambda h: h.write(_report(pd.DataFrame(rows), pd.DataFrame(analyses), compared,
-                                                    bounds, probes)))
+                                                    bounds, probes, facts)))
     return report
 
 
-def _report(experiments, analyses, compared, bounds, probes):
+def _setup(resolved):
+    """What the report states about one experiment's set-up, from its resolved scenario."""
+    scenario, plant = resolved.scenario, resolved.plant_parameters
+    return dict(set_point=tuple(resolved.set_point),
+                initial_state=dataclasses.astuple(resolved.plant.get(InitialState)),
+                stop_time=scenario.stop_time, plant_step=scenario.plant.step, controller_step=scenario.controller.step,
+                fmi_version=scenario.fmi_version, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
+                k_tau=(plant.k_tau1, plant.k_tau2), i_max=(plant.i_max1, plant.i_max2), D_m1=plant.D_m1)
+
+
+def _facts(experiments):
+    """The values the report's prose states besides its tables: set-ups, law parameters, thresholds."""
+    c1, prop3 = experiments[C1].law_parameters, experiments[PROP3].law_parameters
+    return dict(setup={name: _setup(resolved) for name, resolved in experiments.items()},
+                R_cm1={C1: c1.R_cm1, PROP3: prop3.R_cm1},
+                x_cm_euler_limit=2.0 / (c1.R_cm1 * (c1.alpha_m1 * c1.beta_m1 + c1.K_c1)),
+                converging_ratio=metrics.CONVERGING_RATIO, scan=analysis.SCAN[:2], probe_factor=PROBE_FACTOR)
+
+
+def _time(seconds):
+    """A duration to 3 significant digits, in ms below 1 s."""
+    return f"{seconds * 1e3:.3g} ms" if seconds < 1 else f"{seconds:.3g} s"
+
+
+def _vector(values):
+    return "(" + ", ".join(f"{v:g}" for v in values) + ")"
+
+
+def _shared(setup, key, fmt):
+    """``fmt`` of one set-up value: once if every experiment has the same, else per run."""
+    texts = {run: fmt(values[key]) for run, values in setup.items()}
+    if len(set(texts.values())) == 1:
+        return next(iter(texts.values()))
+    return "; ".join(f"{text} ({run})" for run, text in texts.items())
+
+
+def _report(experiments, analyses, compared, bounds, probes, facts):
+    setup, (scan_lo, scan_hi) = facts["setup"], facts["scan"]
+
+    def shared(key, fmt=str):
+        return _shared(setup, key, fmt)
+
+    def limit(run, method):
+        value = analyses.set_index(["run", "observer_method"]).loc[(run, method), "max_stable_step"]
+        if pd.isna(value):
+            return f"beyond the scan ({_time(scan_hi)})"
+        return f"below the scan ({_time(scan_lo)})" if value == 0 else _time(value)
+
+    slowest = float(analyses.loc[analyses["run"] == C1, "slowest_eigenvalue"].iloc[0])
+    time_constant = f", a time constant of {_time(-1 / slowest)}" if slowest < 0 else ""
+    prop2 = experiments[experiments["controller"] == "SatPbc"]
+
+    def settled(i):
+        return (f"in {int(prop2[f'settling_time_l{i}'].notna().sum())}, with |final error| up to "
+                f"{prop2[f'final_error_l{i}'].abs().max():.2g} rad")
+
+    initial = shared("initial_state", lambda x: "zero initial state" if not any(x) else f"initial state {_vector(x)}")
+    stop_time = shared("stop_time", _time)
     figures = "\n".join(f"| {n} | ![positions]({n}_positions.png) | ![control]({n}_control.png) |"
                         for n in experiments["run"])
     per_step = compared.pivot_table(index="step", columns=["controller", "observer_method"],
@@ -137,25 +201,30 @@ def _report(experiments, analyses, compared, bounds, probes):
     agree_all = bool(bounds["agree"].all() and compared["agree"].all() and (probes.empty or probes["agree"].all()))
     probe_text = ("No unstable window lies between grid points." if probes.empty else
                   "Where the radius crosses 1 below the last converging grid step (an unstable window between "
-                  "grid points), one more run probes the window at 1.1 x max_stable_step:\n\n" + _markdown(probes))
+                  f"grid points), one more run probes the window at {facts['probe_factor']:g} x max_stable_step:\n\n"
+                  + _markdown(probes))
     return f"""# flexcosim: the paper's experiments, reproduced as FMI co-simulations
 
-Plant `FlexJointPlant.fmu` and one controller FMU, run by flexcosim's master (fmpy, FMI 2.0
-co-simulation, gauss-seidel: ideal sampler, zero-order hold, no computation delay). Set point
-q* = (-1, 1) rad, zero initial state, 20 s, plant and controller at 1 ms, nominal model with the
-appendix table's parameters, k_tau = 1 N m/A and the 1.2 A amplifier limit.
+Plant `FlexJointPlant.fmu` and one controller FMU, run by flexcosim's master (fmpy, FMI
+{shared("fmi_version")}.0 co-simulation, {shared("algorithm")} with delay_steps = {shared("delay_steps")},
+zero-order hold). Set point q* = {shared("set_point", _vector)} rad, {initial}, runs of {stop_time},
+plant step {shared("plant_step", _time)}, controller step {shared("controller_step", _time)}, nominal model
+with the appendix table's parameters, k_tau = {shared("k_tau", _vector)} N m/A and amplifier limits
+i_max = {shared("i_max", _vector)} A.
 
 ## The experiments
 
 {_markdown(experiments)}
 
-Errors are q_l(20 s) - q* [rad]; IAE in rad s; currents in A; `h_zeta_max_increase` is the largest
-rise of H + H_c [J] (for Prop. 3, H_c adds Phi_sigma, which is not a Lyapunov function).
+Errors are q_l(T) - q* [rad] at the end of the run (T = {stop_time}); IAE in rad s; currents in A;
+`h_zeta_max_increase` is the largest rise of H + H_c [J] (for Prop. 3, H_c adds Phi_sigma, which is
+not a Lyapunov function).
 
-With the table's parameters joint 1 is slow: motor 1 is heavily damped (D_m1 = 8.4 N m s/rad) and
-C1's slowest closed-loop mode is -0.043/s, a time constant of 23 s. After the paper's 20 s, link 1 is
-still far from q* in every Prop. 2 case, while link 2 has settled. The nominal model has no stiction;
-the paper's experiments saw a steady-state error, which it attributes to friction not in the model.
+Motor 1 is damped with D_m1 = {shared("D_m1", "{:.2g}".format)} N m s/rad, and C1's slowest closed-loop
+mode is {slowest:.2g}/s{time_constant}. After {stop_time}, of the {len(prop2)} Prop. 2 cases, link 1 has
+settled (a finite settling time) {settled(1)}, link 2 {settled(2)}.
+The nominal model has no stiction; the paper's experiments saw a steady-state error, which it
+attributes to friction not in the model.
 
 | run | positions | control signals |
 |---|---|---|
@@ -165,17 +234,20 @@ the paper's experiments saw a steady-state error, which it attributes to frictio
 
 {_markdown(analyses)}
 
+`spectral_radius` is that of the sampled-data loop at the run's `controller_step` [s].
 `max_stable_step` [s] is the largest controller step below which the sampled-data loop (plant with
 zero-order hold, controller discretised as its FMU does it) is stable: first crossing of the
-spectral radius over 1 on a log scan from 0.1 ms to 2 s, then bisection. Empty: stable on the whole scan.
+spectral radius over 1 on a log scan from {_time(scan_lo)} to {_time(scan_hi)}, then bisection.
+Empty: stable on the whole scan.
 
 ## The sampling study
 
-Controller steps from 1 ms to 1 s, observer states advanced by one Euler update per step (a digital
-controller) or by RK4 sub-steps of the held continuous law. Observed: a run *converges* when its
-command's activity (total variation of i_m) in the second half of the run is below 0.75 of the first
-half's, with no divergence and finite controller states. Predicted: the spectral radius ρ(h) of the
-sampled-data loop at that step is below 1.
+Controller steps from {_time(compared["step"].min())} to {_time(compared["step"].max())}, observer
+states advanced by one Euler update per step (a digital controller) or by RK4 sub-steps of the held
+continuous law. Observed: a run *converges* when its command's activity (total variation of i_m) in
+the second half of the run is below {facts["converging_ratio"]:g} of the first half's, with no
+divergence and finite controller states. Predicted: the spectral radius ρ(h) of the sampled-data
+loop at that step is below 1.
 
 {_markdown(grid)}
 
@@ -189,11 +261,13 @@ spectral radius reaches 1 (`agree`). {probe_text}
 Prediction and observation agree on {int(compared['agree'].sum())} of {len(compared)} swept runs,
 on every limit{'' if probes.empty else ' and on every probe'}: **{'yes' if agree_all else 'NO'}**.
 
-The Euler observer is what limits a digital implementation. C1 loses stability at 14.8 ms, where
-h R_cm (alpha_m beta_m + K_c) = 2 and x_cm's explicit Euler update itself becomes unstable.
-Prop. 3, with its much slower R_cm, holds out to 44 ms. With RK4 sub-steps (the continuous law held
-over the step), only the hold of the measurements degrades the loop, and the limits move to 0.34 s
-(C1) and 0.61 s (Prop. 3). The radius is not monotonic in h, so the limit is the first crossing.
+A digital implementation runs the Euler observer. Its analysed limit is {limit(C1, "euler")} for C1;
+x_cm's explicit Euler update alone becomes unstable at
+h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = {_time(facts["x_cm_euler_limit"])}.
+For Prop. 3 (R_cm1 = {facts["R_cm1"][PROP3]:g} rad/(A s), against C1's {facts["R_cm1"][C1]:g}) it is
+{limit(PROP3, "euler")}. With RK4 sub-steps (the continuous law held over the step), only the hold of
+the measurements degrades the loop, and the limits are {limit(C1, "rk4")} (C1) and
+{limit(PROP3, "rk4")} (Prop. 3). The radius is not monotonic in h, so the limit is the first crossing.
 
 ![metrics against the step](step_study/step_study_metrics.png)
 """
