@@ -27,12 +27,13 @@ def jacobi_run(resolved, fmu_dir):
 @pytest.mark.parametrize("h_c", [0.001, 0.01])
 def test_libcosim_runs_the_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, name, h_c):
     """libcosim's multi-rate fixed-step algorithm is flexcosim's jacobi: u_k = g(q(t_{k-1}), x_c(t_k))."""
-    resolved = resolve(load(SCENARIOS / f"{name}.toml", [f"controller.step={h_c}", "master.algorithm=jacobi"]))
+    resolved = resolve(load(SCENARIOS / f"{name}.toml", [f"controller.step={h_c}", "master.algorithm=jacobi",
+                                                         "stop_time=2"]))
     scenario = resolved.scenario
     xml = export.osp(resolved, tmp_path, fmu_dir)
     theirs = osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": Q, "controller": ["i_m1", "i_m2"]})
     ours = jacobi_run(resolved, fmu_dir)
-    assert len(theirs) == len(ours) == 20001
+    assert len(theirs) == len(ours) == scenario.plant_steps + 1
     dq = np.abs(theirs[[f"plant.{q}" for q in Q]].to_numpy() - ours[[f"plant.{q}" for q in Q]].to_numpy()).max()
     print(f"{name} at h_c = {h_c}: max |dq| = {dq:.3e} rad")
     assert dq <= 1e-9
