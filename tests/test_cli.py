@@ -1,20 +1,42 @@
-"""The command line end to end: outputs of run/analyze/list, and bad input."""
+"""The command line end to end: outputs of run/analyze/list/paper/build, and bad input.
+
+``flexcosim`` starts the console entry in its own interpreter, once per command shape; ``in_process``
+calls the same ``cli.main`` in the test's process, for the cases that need no interpreter of their own.
+"""
 import json
+import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
+from orchestrator import cli
 from orchestrator.cosim import results
+from orchestrator.cosim.scenario import expand, load
+from orchestrator.experiments import paper
 
 ROOT = Path(__file__).resolve().parents[1]
 C1 = str(ROOT / "scenarios" / "paper_c1.toml")
 
 
-def flexcosim(*args, cwd=None):
+def flexcosim(*args):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
-                          text=True, cwd=cwd)
+                          text=True)
+
+
+@pytest.fixture
+def in_process(capsys):
+    """``in_process(*args)``: ``cli.main`` in this process, returned like a finished subprocess."""
+    def main(*args):
+        argv = [str(a) for a in args]
+        code = cli.main(argv)
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(argv, code, out, err)
+
+    return main
 
 
 def test_run_writes_csv_figures_and_prints_metrics(tmp_path, fmu_dir):
@@ -36,8 +58,8 @@ def test_analyze_json_has_the_documented_keys(fmu_dir):
     assert data["hurwitz"] is True and data["max_stable_step"] == pytest.approx(0.0148, rel=0.01)
 
 
-def test_list_shows_every_fmu_and_variable(fmu_dir):
-    done = flexcosim("list", "--fmus", fmu_dir)
+def test_list_shows_every_fmu_and_variable(in_process, fmu_dir):
+    done = in_process("list", "--fmus", fmu_dir)
     assert done.returncode == 0
     for model in ("FlexJointPlant", "PiPbc", "SatPbc", "SatIntPbc"):
         assert model in done.stdout
@@ -56,8 +78,8 @@ def test_list_shows_every_fmu_and_variable(fmu_dir):
     (["--set", "controller.parameters.alpha_l1='big'"], "alpha_l1 is Real, got str"),
     (["--set", "controller.parameters.observer_method=midpoint"], "observer_method = 'midpoint' must be"),
 ])
-def test_bad_input_exits_non_zero_naming_the_problem(tmp_path, fmu_dir, args, message):
-    done = flexcosim("run", C1, "--out", tmp_path, "--fmus", fmu_dir, *args)
+def test_bad_input_exits_non_zero_naming_the_problem(in_process, tmp_path, fmu_dir, args, message):
+    done = in_process("run", C1, "--out", tmp_path, "--fmus", fmu_dir, *args)
     assert done.returncode == 2
     assert message in done.stderr and "Traceback" not in done.stderr
     assert not list(tmp_path.glob("*.csv"))
@@ -71,28 +93,58 @@ def test_build_fmi3_from_the_command_line(tmp_path):
     assert flexcosim("build", "--fmi", "3", "--out", tmp_path).stdout.count("up to date") == 4
 
 
-def test_missing_scenario_file(tmp_path):
-    done = flexcosim("analyze", tmp_path / "nope.toml")
+def test_missing_scenario_file(in_process, tmp_path):
+    done = in_process("analyze", tmp_path / "nope.toml")
     assert done.returncode == 2 and "no such scenario file" in done.stderr
 
 
 @pytest.mark.parametrize("name", ["paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc"])
-def test_every_experiment_scenario_runs(tmp_path, fmu_dir, name):
-    done = flexcosim("run", ROOT / "scenarios" / f"{name}.toml", "--out", tmp_path, "--fmus", fmu_dir,
+def test_every_experiment_scenario_runs(in_process, tmp_path, fmu_dir, name):
+    done = in_process("run", ROOT / "scenarios" / f"{name}.toml", "--out", tmp_path, "--fmus", fmu_dir,
                      "--set", "stop_time=1")
     assert done.returncode == 0, done.stderr
     assert f"{name}: completed" in done.stdout
 
 
+#: The reduced study's controller steps [s]: they straddle the Euler limits of C1 (14.8 ms) and Prop. 3
+#: (44.4 ms), and 0.5 s lies in C1's stable RK4 window above its first crossing (338 ms), which a probe checks.
+STUDY_STEPS = (0.005, 0.016, 0.05, 0.5)
+STUDY_STOP, EXPERIMENT_STOP = 5.0, 2.0
+
+
+def _rewrite(path, pattern, line):
+    text, count = re.subn(pattern, line, path.read_text(), flags=re.MULTILINE)
+    assert count == 1, f"{path.name}: {pattern}"
+    path.write_text(text)
+
+
+def reduced_scenarios(folder):
+    """The paper's scenarios with shorter runs and a smaller step study, in ``folder``."""
+    shutil.copytree(ROOT / "scenarios", folder)
+    for path in folder.glob("*.toml"):
+        study = path.stem == paper.STUDY
+        _rewrite(path, r"^stop_time = .*$", f"stop_time = {STUDY_STOP if study else EXPERIMENT_STOP}")
+        if study:
+            _rewrite(path, r'^"controller\.step" = .*$', f'"controller.step" = {list(STUDY_STEPS)}')
+    return folder
+
+
 def test_paper_reproduces_the_experiments_and_the_agreement(tmp_path, fmu_dir):
-    """The headline command, in full: five experiments, the 56-run study, the probe, report.md."""
-    done = flexcosim("paper", "--out", tmp_path, "--fmus", fmu_dir, "--jobs", "2")
+    """The headline command: the five experiments, a reduced study, the probe, report.md."""
+    scenarios = reduced_scenarios(tmp_path / "scenarios")
+    out = tmp_path / "out"
+    done = flexcosim("paper", "--out", out, "--fmus", fmu_dir, "--jobs", "2", "--scenarios", scenarios)
     assert done.returncode == 0, done.stderr
-    report = (tmp_path / "report.md").read_text()
+    report = (out / "report.md").read_text()
     assert "on every limit and on every probe: **yes**" in report
-    assert "56 of 56 swept runs" in report
-    for name in ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc"):
-        assert (tmp_path / f"{name}_positions.png").is_file() and (tmp_path / f"{name}.csv").is_file()
+    runs = len(expand(load(scenarios / f"{paper.STUDY}.toml")))
+    assert runs == 2 * 2 * len(STUDY_STEPS)  # two controllers, two observer methods
+    assert f"{runs} of {runs} swept runs" in report
+    for name in paper.EXPERIMENTS:
+        assert (out / f"{name}_positions.png").is_file() and (out / f"{name}.csv").is_file()
         assert f"({name}_control.png)" in report
-    assert len(list((tmp_path / "step_study").glob("step_study-*.csv"))) == 56
-    assert (tmp_path / "step_study" / "summary.csv").is_file()
+        assert results.read(out / f"{name}.csv").table.time.iloc[-1] == EXPERIMENT_STOP
+    assert len(list((out / "step_study").glob("step_study-*.csv"))) == runs
+    assert (out / "step_study" / "summary.csv").is_file()
+    comparison = pd.read_csv(out / "step_study_comparison.csv")
+    assert set(comparison["converging"]) == {True, False}  # the grid has runs on both sides of a limit
