@@ -166,6 +166,7 @@ def _shared(setup, key, fmt):
 
 
 def _report(experiments, analyses, compared, bounds, probes, facts):
+    """report.md's text: the tables as given, and prose whose numbers come from them and ``facts`` (:func:`_facts`)."""
     setup, (scan_lo, scan_hi) = facts["setup"], facts["scan"]
 
     def shared(key, fmt=str):
