@@ -37,7 +37,25 @@ def equilibrium(law, law_P):
 
 
 def jacobian(f, z, eps=1e-6):
-    """Central-difference Jacobian of ``f(z)`` (list-valued) at ``z``."""
+    """Central-difference Jacobian of ``f(z)`` (list-valued) at ``z``.
+
+    Component j is perturbed by ``eps * max(1, |z_j|)`` either side.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(z)`` for an array ``z`` of shape ``(n,)``, returning a sequence of
+        exactly n floats (callers pad a shorter output with zeros).
+    z : array_like
+        The point, n values.
+    eps : float
+        Relative perturbation (absolute for |z_j| < 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``J[i, j] = d f_i / d z_j``, shape ``(n, n)``.
+    """
     z = np.asarray(z, dtype=float)
     J = np.empty((len(z), len(z)))
     for j in range(len(z)):
@@ -48,7 +66,28 @@ def jacobian(f, z, eps=1e-6):
 
 
 def closed_loop_jacobian(plant_P, law, law_P):
-    """Jacobian of the continuous-time closed loop at its equilibrium."""
+    """Jacobian of the continuous-time closed loop at its equilibrium.
+
+    Central differences (:func:`jacobian`) of
+    :func:`orchestrator.analysis.reference.closed_loop_rhs` at
+    :func:`equilibrium`.
+
+    Parameters
+    ----------
+    plant_P : PlantParameters
+        The plant's parameters.
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P : dataclass
+        Its parameters (``law.Parameters``).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(8 + n_c, 8 + n_c)`` on (q_l, q_m, p_l, p_m, x_c), n_c =
+        ``len(law.STATES)``: ``(8, 8)`` for the PI-PBC, ``(12, 12)`` on zeta
+        for Prop. 2, ``(14, 14)`` on xi for Prop. 3.
+    """
     f = closed_loop_rhs(plant_P, law, law_P)
     return jacobian(lambda z: f(0.0, z), equilibrium(law, law_P))
 
@@ -66,7 +105,27 @@ def _inverse_mass(plant_P, q_l2):
 
 
 def paper_matrix(plant_P, law_P):
-    """F_zeta (Hess H_zeta)_* (Prop. 2), or script A when ``law_P`` has sigma gains (Prop. 3)."""
+    """F_zeta (Hess H_zeta)_* (Prop. 2), or script A when ``law_P`` has sigma gains (Prop. 3).
+
+    Built from the paper's formulas, not by differentiation: the Hessian is
+    taken at the set point (M_l at q_l2 = q_*2, saturation slopes
+    alpha beta). It uses the paper's units, k_tau = 1 N m/A; ``plant_P``'s
+    torque constants are not read, so it agrees with :func:`closed_loop_jacobian`
+    only when they are 1.
+
+    Parameters
+    ----------
+    plant_P : PlantParameters
+        The plant's parameters (inertias, dampings D_l, D_m, stiffnesses k_s).
+    law_P : sat_pbc.Parameters or sat_int_pbc.Parameters
+        Gains and set point of Prop. 2, or of Prop. 3 (it has ``alpha_s1``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(12, 12)`` on zeta = (q_l, q_m, p_l, p_m, x_cl, x_cm) for Prop. 2;
+        ``(14, 14)`` on xi = (zeta, sigma) for Prop. 3.
+    """
     I2, I4, Z2, Z4 = np.eye(2), np.eye(4), np.zeros((2, 2)), np.zeros((4, 4))
     R2 = _diag(plant_P, "D_l", "D_m")
     Gamma = np.vstack([I2, -I2])
@@ -97,5 +156,16 @@ def paper_matrix(plant_P, law_P):
 
 
 def is_hurwitz(matrix):
-    """True when every eigenvalue has a negative real part."""
+    """True when every eigenvalue has a negative real part.
+
+    Parameters
+    ----------
+    matrix : numpy.ndarray
+        Square, e.g. :func:`paper_matrix`'s.
+
+    Returns
+    -------
+    bool
+        Strictly negative real parts only: an eigenvalue at 0 gives False.
+    """
     return bool(np.all(np.linalg.eigvals(matrix).real < 0.0))

@@ -35,7 +35,27 @@ def measurements(plant_P, x, law):
 
 
 def closed_loop_rhs(plant_P, law, law_P):
-    """``f(t, z)`` for ``z = (plant state, controller state)`` in continuous time."""
+    """``f(t, z)`` for ``z = (plant state, controller state)`` in continuous time.
+
+    The FMUs' own equations, with the amplifier's current limit (nonlinear,
+    and not sampled: the controller acts continuously).
+
+    Parameters
+    ----------
+    plant_P : PlantParameters
+        The plant's parameters.
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P : dataclass
+        Its parameters (``law.Parameters``).
+
+    Returns
+    -------
+    callable
+        ``f(t, z) -> list of float``, dz/dt for z = (q_l, q_m, p_l, p_m, x_c)
+        of length 8 + ``len(law.STATES)``; t [s] is unused (autonomous), as
+        :func:`scipy.integrate.solve_ivp` calls it.
+    """
 
     def f(t, z):
         x, x_c = list(z[:8]), list(z[8:])
@@ -49,12 +69,38 @@ def closed_loop_rhs(plant_P, law, law_P):
 def simulate(law, law_P, plant_P, stop_time, output_step=1e-3, x0=None, rtol=1e-11, atol=1e-12):
     """Simulate the continuous-time closed loop from ``x0`` (default: all zero).
 
+    Integrated with scipy's DOP853 over [0, ``stop_time``].
+
+    Parameters
+    ----------
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P : dataclass
+        Its parameters (``law.Parameters``).
+    plant_P : PlantParameters
+        The plant's parameters.
+    stop_time : float
+        End time [s]; the simulation starts at 0.
+    output_step : float
+        Output interval [s]; the grid has ``round(stop_time / output_step) + 1``
+        evenly spaced points from 0 to ``stop_time``.
+    x0 : array_like, optional
+        Initial z = (q_l, q_m, p_l, p_m, x_c), 8 + ``len(law.STATES)`` values
+        (momenta, not rates); None: all zero.
+    rtol, atol : float
+        Relative and absolute tolerances of the integrator.
+
     Returns
     -------
     pandas.DataFrame
         ``time``, the plant state and outputs (``plant.<name>``) and the
         controller states and outputs (``controller.<name>``), sampled every
         ``output_step`` seconds.
+
+    Raises
+    ------
+    RuntimeError
+        The integrator failed (its message is included).
     """
     n_c = len(law.STATES)
     z0 = np.zeros(8 + n_c) if x0 is None else np.asarray(x0, dtype=float)

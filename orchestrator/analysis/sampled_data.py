@@ -64,7 +64,35 @@ def loop_parameters(resolved):
 
 
 def linear_models(law, law_P, plant_P):
-    """Plant ``(A_p, B_p, C_p)`` and controller ``(A_c, B_c, C_c, D_c)`` at the equilibrium."""
+    """Plant ``(A_p, B_p, C_p)`` and controller ``(A_c, B_c, C_c, D_c)`` at the equilibrium.
+
+    Both are central-difference Jacobians of the FMU equations at
+    :func:`orchestrator.analysis.linearization.equilibrium` with u = 0: the
+    plant dx/dt = A_p x + B_p u, y = C_p x from plant state x (q_l, q_m,
+    p_l, p_m) and current command u = i_m [A] (amplifier clipping inactive),
+    y the measurements named by ``law.INPUTS``; the controller
+    dx_c/dt = A_c x_c + B_c y, u = C_c x_c + D_c y.
+
+    Parameters
+    ----------
+    law : module
+        A controller law of :mod:`fmus.controller`.
+    law_P : dataclass
+        Its parameters (``law.Parameters``), set point q_* included.
+    plant_P : PlantParameters
+        The plant's parameters.
+
+    Returns
+    -------
+    plant : tuple of numpy.ndarray
+        ``(A_p, B_p, C_p)``, of shapes ``(8, 8)``, ``(8, 2)`` and
+        ``(n_y, 8)``, with n_y = ``len(law.INPUTS)`` (8 for the PI-PBC,
+        4 for the position-only laws).
+    controller : tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)``, of shapes ``(n_c, n_c)``, ``(n_c, n_y)``,
+        ``(2, n_c)`` and ``(2, n_y)``, with n_c = ``len(law.STATES)`` (0 for
+        the stateless PI-PBC: A_c, B_c and C_c are then empty).
+    """
     z = linearization.equilibrium(law, law_P)
     x_eq, xc_eq = z[:8], z[8:]
 
@@ -89,7 +117,23 @@ def linear_models(law, law_P, plant_P):
 
 
 def decoupled(controller):
-    """Indices of controller states with zero rows in A_c and B_c and zero columns in A_c and C_c."""
+    """Indices of controller states with zero rows in A_c and B_c and zero columns in A_c and C_c.
+
+    Such a state is neither driven by y nor by another state, and drives
+    neither u nor another state (x_cl when alpha_l = 0): its eigenvalue is 0
+    in continuous time and 1 after sampling, whatever the step.
+
+    Parameters
+    ----------
+    controller : tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)`` as :func:`linear_models` returns it.
+
+    Returns
+    -------
+    list of int
+        Indices into the controller state x_c (and ``law.STATES``), ascending;
+        empty when every state is coupled.
+    """
     A_c, B_c, C_c, _ = controller
     A_off = A_c - np.diag(np.diag(A_c))
     return [i for i in range(A_c.shape[0])
@@ -97,27 +141,103 @@ def decoupled(controller):
 
 
 def reduce(controller, drop):
-    """The controller without the states ``drop``."""
+    """The controller without the states ``drop``.
+
+    Parameters
+    ----------
+    controller : tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)`` as :func:`linear_models` returns it.
+    drop : collection of int
+        Indices of the controller states to remove (see :func:`decoupled`).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)`` with the rows and columns of ``drop``
+        removed from A_c, the rows from B_c and the columns from C_c; D_c is
+        unchanged.
+    """
     A_c, B_c, C_c, D_c = controller
     keep = [i for i in range(A_c.shape[0]) if i not in drop]
     return A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c
 
 
 def continuous_loop(plant, controller):
-    """The continuous-time closed-loop matrix of plant and controller."""
+    """The continuous-time closed-loop matrix of plant and controller.
+
+    With u = C_c x_c + D_c C_p x_p fed back without sampling.
+
+    Parameters
+    ----------
+    plant : tuple of numpy.ndarray
+        ``(A_p, B_p, C_p)`` as :func:`linear_models` returns it.
+    controller : tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)``, possibly reduced by :func:`reduce`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[[A_p + B_p D_c C_p, B_p C_c], [B_c C_p, A_c]]`` on the state
+        (x_p, x_c), of shape ``(8 + n_c, 8 + n_c)``.
+    """
     (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
     return np.block([[A_p + B_p @ D_c @ C_p, B_p @ C_c], [B_c @ C_p, A_c]])
 
 
 def zoh(A, B, h):
-    """``(Phi, Gamma)``: exact discretisation of dx/dt = A x + B u with u held over h."""
+    """``(Phi, Gamma)``: exact discretisation of dx/dt = A x + B u with u held over h.
+
+    x(t + h) = Phi x(t) + Gamma u(t), from the matrix exponential of
+    ``[[A, B], [0, 0]] h``.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix, shape ``(n, n)``.
+    B : numpy.ndarray
+        Input matrix, shape ``(n, m)``.
+    h : float
+        Hold interval [s].
+
+    Returns
+    -------
+    Phi : numpy.ndarray
+        exp(A h), shape ``(n, n)``.
+    Gamma : numpy.ndarray
+        (integral of exp(A s) ds over [0, h]) B, shape ``(n, m)``.
+    """
     n, m = B.shape
     E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
     return E[:n, :n], E[:n, n:]
 
 
 def controller_map(A_c, B_c, h, method, max_step):
-    """``(A_d, B_d)`` of one controller step of length h, as the FMU computes it."""
+    """``(A_d, B_d)`` of one controller step of length h, as the FMU computes it.
+
+    x_c(t + h) = A_d x_c(t) + B_d y with y held over the step: one explicit
+    Euler update, or n = ceil(h / max_step) RK4 sub-steps of length h/n.
+
+    Parameters
+    ----------
+    A_c : numpy.ndarray
+        Controller state matrix, shape ``(n_c, n_c)``.
+    B_c : numpy.ndarray
+        Controller input matrix, shape ``(n_c, n_y)``.
+    h : float
+        Controller step [s].
+    method : {"rk4", "euler"}
+        The FMU's ``observer_method``; any value but ``"euler"`` is taken as
+        ``"rk4"``.
+    max_step : float
+        Longest RK4 sub-step [s]; unused by ``"euler"``.
+
+    Returns
+    -------
+    A_d : numpy.ndarray
+        Shape ``(n_c, n_c)``: I + h A_c (euler) or R^n (rk4).
+    B_d : numpy.ndarray
+        Shape ``(n_c, n_y)``: h B_c (euler) or (I + R + ... + R^{n-1}) S (rk4).
+    """
     n = A_c.shape[0]
     I = np.eye(n)
     if method == "euler":
@@ -133,7 +253,39 @@ def controller_map(A_c, B_c, h, method, max_step):
 
 
 def sampled_loop(plant, controller, h, method, max_step, algorithm="gauss-seidel", delay=0):
-    """The matrix of one controller sample of the whole loop, state (x_p, x_c[, y_held][, u_1..u_d])."""
+    """The matrix of one controller sample of the whole loop, state (x_p, x_c[, y_held][, u_1..u_d]).
+
+    The plant advances by :func:`zoh` with the applied command held, the
+    controller by :func:`controller_map` from y_k = C_p x_p; the command
+    u_k = C_c x_c + D_c y_c uses y_c = y_k (gauss-seidel) or y_held = y_{k-1}
+    (jacobi) and is applied ``delay`` samples later.
+
+    Parameters
+    ----------
+    plant : tuple of numpy.ndarray
+        ``(A_p, B_p, C_p)`` as :func:`linear_models` returns it.
+    controller : tuple of numpy.ndarray
+        ``(A_c, B_c, C_c, D_c)``, usually reduced by :func:`reduce`.
+    h : float
+        Controller step, the sampling period [s].
+    method : {"rk4", "euler"}
+        The controller FMU's ``observer_method`` (see :func:`controller_map`).
+    max_step : float
+        Longest RK4 sub-step of the controller [s].
+    algorithm : {"gauss-seidel", "jacobi"}
+        The master's algorithm; any value but ``"jacobi"`` is taken as
+        ``"gauss-seidel"``. Jacobi adds the n_y states of y_held.
+    delay : int
+        Samples between computing and applying a command (the scenario's
+        ``delay_steps``); adds ``delay`` blocks of 2 states, u_1 the newest
+        command and u_d the applied one.
+
+    Returns
+    -------
+    numpy.ndarray
+        The transition matrix M, x_{k+1} = M x_k, square of size
+        8 + n_c + (n_y for jacobi) + 2 ``delay``.
+    """
     (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
     Phi, Gam = zoh(A_p, B_p, h)
     A_d, B_d = controller_map(A_c, B_c, h, method, max_step)
@@ -167,14 +319,45 @@ def sampled_loop(plant, controller, h, method, max_step, algorithm="gauss-seidel
 
 
 def spectral_radius(matrix):
+    """The largest eigenvalue modulus of a square matrix; 0.0 for an empty one.
+
+    Parameters
+    ----------
+    matrix : numpy.ndarray
+        Square, e.g. :func:`sampled_loop`'s.
+
+    Returns
+    -------
+    float
+        max |lambda_i|; below 1 means the sampled loop is stable.
+    """
     return float(np.max(np.abs(np.linalg.eigvals(matrix)))) if matrix.size else 0.0
 
 
 def max_stable_step(radius_of, scan=SCAN, rtol=1e-6):
     """Largest h below which ``radius_of(h) < 1``: log-grid scan, then bisection of the first crossing.
 
-    Returns None when the loop is stable over the whole scanned range, and 0.0
-    when it is unstable already at the smallest step.
+    The radius need not be monotonic in h: only the first crossing of the
+    grid is bisected, so a loop may be stable again at larger steps.
+
+    Parameters
+    ----------
+    radius_of : callable
+        ``radius_of(h) -> float``: the spectral radius of the sampled loop at
+        step h [s].
+    scan : tuple
+        ``(smallest, largest, points)``: the geometric grid of steps [s]
+        (default :data:`SCAN`).
+    rtol : float
+        Bisection stops when the bracket is narrower than ``rtol`` times its
+        lower end.
+
+    Returns
+    -------
+    float or None
+        The stable (lower) end of the bisected bracket [s]; None when the loop
+        is stable over the whole scanned range, and 0.0 when it is unstable
+        already at the smallest step.
     """
     grid = np.geomspace(*scan)
     stable = [radius_of(h) < 1.0 for h in grid]

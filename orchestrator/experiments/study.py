@@ -7,7 +7,39 @@ from ..cosim.scenario import expand
 
 
 def compare(study, summary):
-    """One row per run: the swept values, the predicted spectral radius and both verdicts."""
+    """One row per run: the swept values, the predicted spectral radius and both verdicts.
+
+    Each run is analysed at its own step (:func:`orchestrator.analysis.sampled_data.analyze`);
+    ``max_stable_step`` is scanned once per controller and observer_method,
+    at the first run of that group.
+
+    Parameters
+    ----------
+    study : Scenario
+        The swept scenario (its ``[sweep]`` expanded by
+        :func:`orchestrator.cosim.scenario.expand`).
+    summary : pandas.DataFrame
+        The sweep's summary (:func:`orchestrator.experiments.sweeps.sweep`):
+        one row per ``run`` with ``converging``, ``activity_ratio``,
+        ``final_error_l1`` and ``final_error_l2``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        In sweep order: ``run``, ``controller``, ``observer_method``,
+        ``step`` (controller step [s]), ``spectral_radius``,
+        ``predicted_stable`` (radius < 1), ``converging`` (observed),
+        ``activity_ratio``, ``final_error_l1``, ``final_error_l2`` [rad],
+        ``max_stable_step`` [s] (None: stable over the whole scan) and
+        ``agree`` (prediction equals observation).
+
+    Raises
+    ------
+    ScenarioError
+        A run does not use flexcosim's own plant and controller.
+    KeyError
+        A run of the study is missing from ``summary``.
+    """
     rows, limits_by_group = [], {}
     observed = summary.set_index("run")
     for values, point in expand(study):
@@ -35,6 +67,23 @@ def limits(table):
     the first crossing of the radius over 1, may lie below the last converging
     grid step when the radius is not monotonic (an unstable window between
     grid points); ``window_below_grid`` flags that case for a probe run.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The rows of :func:`compare`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per controller and ``observer_method``, in order of first
+        appearance: ``max_stable_step``, ``last_converging_step`` (the
+        largest grid step below the first non-converging one, or the largest
+        grid step when every run converges),
+        ``first_non_converging_step``, ``first_predicted_unstable_step``
+        (steps [s], None when there is none), ``agree`` (those two first
+        steps are equal), ``runs_agreeing`` (``"k/n"`` of :func:`compare`'s
+        ``agree``) and ``window_below_grid`` (bool).
     """
     rows = []
     for (controller, method), part in table.groupby(["controller", "observer_method"], sort=False):
@@ -56,7 +105,26 @@ def limits(table):
 
 
 def probe_steps(study, bounds, factor=1.1):
-    """For each unstable window between grid points: a point of the study at factor x max_stable_step."""
+    """For each unstable window between grid points: a point of the study at factor x max_stable_step.
+
+    Parameters
+    ----------
+    study : Scenario
+        The swept scenario that :func:`compare` was given.
+    bounds : pandas.DataFrame
+        The rows of :func:`limits`; those with ``window_below_grid`` are probed.
+    factor : float
+        The probe's step relative to ``max_stable_step``.
+
+    Returns
+    -------
+    list of tuple
+        ``(controller, observer_method, step, base)`` per window: ``step`` [s]
+        is ``factor * max_stable_step`` rounded to a multiple of the plant
+        step, ``base`` the study's last run (a :class:`Scenario`) with that
+        controller and observer method, to be run with its controller step
+        set to ``step``.
+    """
     probes = []
     points = {(p.controller.fmu, analysis.loop_parameters(resolve(p))[3].observer_method): p
               for _, p in expand(study)}

@@ -31,7 +31,18 @@ BACKEND = Path("fmi_backend.py")
 
 
 def default_out(fmi=2):
-    """``build/fmus`` for FMI 2.0, ``build/fmus/fmi3`` for FMI 3.0."""
+    """``build/fmus`` for FMI 2.0, ``build/fmus/fmi3`` for FMI 3.0.
+
+    Parameters
+    ----------
+    fmi : int
+        FMI version, 2 or 3.
+
+    Returns
+    -------
+    pathlib.Path
+        A relative path, so it lies under the current working directory.
+    """
     return DEFAULT_OUT if fmi == 2 else DEFAULT_OUT / f"fmi{fmi}"
 
 # pythonfmu 0.7.0 re-executes the entry script on every fmi2Instantiate and then
@@ -63,7 +74,13 @@ class BuildError(FlexcosimError):
 
 
 def default_sources():
-    """The ``fmus`` source tree that ships with this installation."""
+    """The ``fmus`` source tree that ships with this installation.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder of the imported :mod:`fmus` package, resolved.
+    """
     import fmus
 
     return Path(fmus.__file__).resolve().parent
@@ -75,7 +92,26 @@ def _module_file(source_dir, module):
 
 
 def bundle_files(source_dir, module):
-    """Relative paths of ``module`` and every module of the tree it imports, with their ``__init__``s."""
+    """Relative paths of ``module`` and every module of the tree it imports, with their ``__init__``s.
+
+    Only relative imports are followed; an imported name that is no module
+    file of the tree is skipped.
+
+    Parameters
+    ----------
+    source_dir : path-like
+        The root of an ``fmus`` source tree.
+    module : str
+        Dotted module name inside the tree, e.g. ``"plant.flexjointplant_fmu"``
+        (:attr:`orchestrator.registry.Model.fmu_module`).
+
+    Returns
+    -------
+    list of pathlib.Path
+        Sorted paths relative to ``source_dir``. An import of
+        ``fmi_backend`` gives :data:`BACKEND`, which the build writes from
+        ``fmi2_backend.py`` or ``fmi3_backend.py``.
+    """
     source_dir = Path(source_dir)
     files, todo = set(), [module]
     while todo:
@@ -106,7 +142,32 @@ def _runtime_version(fmi):
 
 
 def digest(source_dir, model, files, fmi=2):
-    """Short hash of the model, the FMI version, its bundled files and the runtime's version."""
+    """Short hash of the model, the FMI version, its bundled files and the runtime's version.
+
+    Each file counts with its relative path and its bytes; for
+    :data:`BACKEND` the bytes are those of the FMI version's backend file.
+
+    Parameters
+    ----------
+    source_dir : path-like
+        The root of the ``fmus`` source tree the files are read from.
+    model : str
+        The model name.
+    files : iterable of pathlib.Path
+        Paths relative to ``source_dir``, as :func:`bundle_files` returns them.
+    fmi : int
+        FMI version, a key of :data:`RUNTIMES` (2 or 3).
+
+    Returns
+    -------
+    str
+        The first 16 hexadecimal digits of the SHA-256.
+
+    Raises
+    ------
+    ImportError
+        The FMI version's runtime (pythonfmu or pythonfmu3) is not installed.
+    """
     h = hashlib.sha256(f"{model}\nFMI {fmi}\n{RUNTIMES[fmi][0]} {_runtime_version(fmi)}\n".encode())
     for rel in files:
         source = Path(source_dir) / (RUNTIMES[fmi][2] if rel == BACKEND else rel)
@@ -150,7 +211,20 @@ def source_digest(model, fmi=2):
 
 
 def built_digest(fmu_path):
-    """The digest an existing FMU was built from, or None."""
+    """The digest an existing FMU was built from, or None.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        An ``.fmu`` file, which need not exist.
+
+    Returns
+    -------
+    str or None
+        What follows the last ``_`` of the entry module named in the FMU's
+        ``resources/slavemodule.txt`` (``<Model>_<digest>``); None when the
+        file is missing or unreadable, no zip archive, or has no such entry.
+    """
     try:
         with zipfile.ZipFile(fmu_path) as z:
             stem = z.read("resources/slavemodule.txt").decode().strip()
@@ -204,8 +278,9 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
 
     Parameters
     ----------
-    out_dir : path-like
-        Folder for ``<Model>.fmu``; created if missing.
+    out_dir : path-like, optional
+        Folder for ``<Model>.fmu``; created if missing. Default:
+        :func:`default_out` of ``fmi``.
     source_dir : path-like, optional
         An ``fmus`` source tree; default: the installed one.
     force : bool
@@ -218,7 +293,14 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     Returns
     -------
     dict
-        Model name -> path of its FMU.
+        Model name -> path (:class:`pathlib.Path`) of its FMU, in registry order.
+
+    Raises
+    ------
+    BuildError
+        An unsupported FMI version, incomplete sources, a missing runtime, an
+        output folder that cannot be created, or a failed build (with the
+        builder's output).
     """
     source_dir = Path(source_dir).resolve() if source_dir else default_sources()
     out_dir = Path(out_dir) if out_dir else default_out(fmi)

@@ -70,7 +70,33 @@ def _controller_reference(model, grid, y):
 
 
 def reference(model, options=OPTIONS):
-    """``(inputs, reference)`` DataFrames of one model."""
+    """``(inputs, reference)`` DataFrames of one model.
+
+    The model runs with its default parameters from a zero state, sampled as
+    the module docstring describes: on the grid t_k = StartTime + k StepSize,
+    the input of t_k is held over [t_k, t_{k+1}) and the outputs at t_{k+1}
+    see it.
+
+    Parameters
+    ----------
+    model : str
+        ``"FlexJointPlant"`` or a controller name of
+        :data:`orchestrator.registry.MODELS`.
+    options : dict
+        ``StartTime``, ``StopTime`` and ``StepSize`` [s] (``RelTol`` is only
+        written to the ``.opt`` file by :func:`write`).
+
+    Returns
+    -------
+    inputs : pandas.DataFrame
+        ``time`` [s] and the model's inputs on the grid: the current commands
+        ``i_m1``, ``i_m2`` [A] for the plant (``i_m1`` exceeds the 1.2 A
+        limit), the measurements of ``law.INPUTS`` of a swinging robot for a
+        controller.
+    reference : pandas.DataFrame
+        ``time`` and every output of the model in the FMU's order (named
+        without prefix) on the same grid.
+    """
     n = int(round((options["StopTime"] - options["StartTime"]) / options["StepSize"]))
     grid = options["StartTime"] + np.arange(n + 1) * options["StepSize"]
     inputs = pd.DataFrame({"time": grid, **_inputs(model, grid)})
@@ -100,7 +126,33 @@ Reproduce: `fmpy simulate {model}.fmu --input-file {model}_in.csv --output-inter
 
 
 def write(out, fmu_dir="build/fmus", options=OPTIONS):
-    """Write one bundle folder per model into ``out``; return their paths."""
+    """Write one bundle folder per model into ``out``; return their paths.
+
+    Each ``out/<Model>/`` gets the FMU, ``<Model>_in.csv`` and
+    ``<Model>_ref.csv`` (17 significant digits), ``<Model>_ref.opt``
+    (``key,value`` lines of ``options``) and a ``README.md``.
+
+    Parameters
+    ----------
+    out : path-like
+        The folder of the bundles (created if missing).
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built (built there if missing or stale).
+    options : dict
+        ``StartTime``, ``StopTime``, ``StepSize`` [s] and ``RelTol``, as
+        :data:`OPTIONS`.
+
+    Returns
+    -------
+    dict
+        Model name -> :class:`pathlib.Path` of its bundle folder.
+
+    Raises
+    ------
+    FlexcosimError
+        A folder cannot be created, or an FMU cannot be built
+        (:class:`~orchestrator.fmu.build.BuildError`).
+    """
     out = ensure_folder(out)
     folders = {}
     for model, path in build_all(fmu_dir).items():

@@ -13,7 +13,38 @@ from ..errors import FlexcosimError
 def run(xml_path, stop_time, base_step, variables):
     """Simulate ``stop_time`` seconds; ``variables`` maps simulator name -> Real variable names.
 
-    Returns a DataFrame with ``time`` and ``<simulator>.<variable>`` columns, one row per base step.
+    Values are read with a last-value observer before the first step and
+    after each base step; in the first row, before any step, libcosim shows
+    0 for the controller's commands.
+
+    Parameters
+    ----------
+    xml_path : path-like
+        An ``OspSystemStructure.xml``, e.g. from
+        :func:`orchestrator.interop.export.osp`.
+    stop_time : float
+        Simulated duration [s]: ``round(stop_time / base_step)`` base steps.
+    base_step : float
+        The system's ``BaseStepSize`` [s] (the plant's step in an export of
+        :func:`~orchestrator.interop.export.osp`); libcosim steps by the
+        XML's value, this one sets the row count and the ``time`` column.
+    variables : dict
+        Simulator name (``"plant"``, ``"controller"``) -> list of the names of
+        its Real variables to record.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``time`` = k ``base_step`` [s] for k = 0 .. steps, and one
+        ``<simulator>.<variable>`` column per recorded variable, in the order
+        of ``variables``.
+
+    Raises
+    ------
+    FlexcosimError
+        libcosimpy is not installed.
+    KeyError
+        A simulator or variable name is not in the system.
     """
     try:
         from libcosimpy.CosimExecution import CosimExecution
