@@ -42,7 +42,18 @@ def _tv(frame):
 
 
 def largest_rise(values):
-    """max over t2 >= t1 of values[t2] - values[t1] (0 for a non-increasing sequence)."""
+    """The largest rise of a sequence: max over t2 >= t1 of values[t2] - values[t1].
+
+    Parameters
+    ----------
+    values : array_like
+        A sequence in time order, e.g. H + H_c [J].
+
+    Returns
+    -------
+    float
+        0 for a non-increasing (or empty) sequence.
+    """
     values = np.asarray(values, dtype=float)
     if values.size == 0:
         return 0.0
@@ -50,7 +61,22 @@ def largest_rise(values):
 
 
 def settling_time(t, error, band):
-    """First time after which |error| stays within ``band``; NaN if the last sample is outside."""
+    """The first time after which |error| stays within ``band``.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Times [s].
+    error : numpy.ndarray
+        The error at those times, e.g. q_l - q_* [rad].
+    band : float
+        Half-width of the band, in the unit of ``error``.
+
+    Returns
+    -------
+    float
+        That time [s]; NaN if the last sample is outside the band (not settled).
+    """
     outside = np.flatnonzero(np.abs(error) > band)
     if outside.size == 0:
         return float(t[0])
