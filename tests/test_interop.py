@@ -1,6 +1,8 @@
 """Foreign masters: libcosim runs the exported OSP system, fmpy reads and runs the SSP archive."""
 import types
+import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -58,6 +60,19 @@ def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
               for s in b.parameterValues for p in s.parameters}
     assert {k: params[k] for k in ("alpha_l1", "alpha_m2", "R_cl2", "observer_method")} == {
         "alpha_l1": "0.2", "alpha_m2": "1.0", "R_cl2": "40.0", "observer_method": "rk4"}
+
+
+def test_exports_write_the_start_and_stop_time(tmp_path, fmu_dir):
+    """stop_time is the end time in both formats."""
+    resolved = resolve(load(SCENARIOS / "paper_c1.toml", ["start_time=1", "stop_time=2"]))
+    osp = ElementTree.parse(export.osp(resolved, tmp_path / "osp", fmu_dir)).getroot()
+    assert osp.findtext(f"{{{export.OSP_NS}}}StartTime") == "1.0"
+    archive = export.ssp(resolved, tmp_path / "c1.ssp", fmu_dir)
+    read_ssd(str(archive), validate=True)
+    with zipfile.ZipFile(archive) as z:
+        ssd = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    experiment = ssd.find(f"{{{export.SSD_NS}}}DefaultExperiment").attrib
+    assert (experiment["startTime"], experiment["stopTime"]) == ("1.0", "2.0")
 
 
 def _parameter_set(archive):

@@ -85,6 +85,19 @@ def test_last_controller_step_is_shortened_to_the_stop_time(cosim):
     assert list(np.round(changes, 9)) == [0.0, 0.3, 0.6, 0.9, 1.0]
 
 
+def test_a_run_goes_from_start_time_to_stop_time(cosim):
+    """stop_time is the end time as in FMI: rows from start_time to stop_time, samples at start + k h_c."""
+    raw = scenario(h_c=0.005, h_p=0.001, stop=1.5)
+    shifted = cosim(dict(raw, start_time=1.0)).table
+    assert len(shifted) == 501 and shifted.time.iloc[0] == 1.0 and shifted.time.iloc[-1] == pytest.approx(1.5)
+    assert np.allclose(shifted.time.to_numpy(), 1.0 + np.arange(501) * 0.001, rtol=0, atol=1e-12)
+    samples = shifted.time[np.r_[True, np.any(np.diff(shifted[U].to_numpy(), axis=0) != 0, axis=1)]]
+    assert np.allclose(samples.to_numpy(), 1.0 + np.arange(101) * 0.005, rtol=0, atol=1e-12)
+    # the loop is time-invariant: the same motion as from 0, up to the rounding of the step times
+    plain = cosim(dict(raw, stop_time=0.5)).table
+    assert np.allclose(shifted[Q].to_numpy(), plain[Q].to_numpy(), rtol=0, atol=1e-12)
+
+
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):
     res = cosim(scenario(h_c=0.001, stop=5.0, divergence_limit=0.5))
     assert res.diverged and "> 0.5 rad" in res.reason

@@ -1,4 +1,5 @@
 """Scenario files: the shipped ones, the strict schema, --set overrides and sweep expansion."""
+import math
 from pathlib import Path
 
 import pytest
@@ -51,10 +52,22 @@ def test_step_study_sweeps_both_observers_over_the_issue_grid():
     (with_(controller__parameters=[1]), "controller.parameters: must be a table"),
     (with_(sweep={"controller.step": 0.01}), "sweep.controller.step: must be a non-empty array"),
     (with_(fmi_version=4), "fmi_version: must be 2 or 3, got 4"),
+    (with_(stop_time=1e308), "stop_time: from start_time = 0 s to 1e\\+308 s is inf plant steps of 0.001 s"),
+    (with_(controller__step=1e308), "controller.step: must be an integer multiple N >= 1 of plant.step = 0.001 s "
+                                    "\\(got ratio inf\\)"),
+    (with_(start_time=2.0), "stop_time: must be > 2.0 s, the start_time \\(stop_time is the end time"),
+    (with_(start_time=0.0005), "stop_time: must be a whole number of plant steps \\(0.001 s\\) after start_time"),
+    (with_(start_time=math.inf), "start_time: must be a finite number, got inf"),
 ])
 def test_schema_errors_name_file_and_key(raw, message):
     with pytest.raises(ScenarioError, match=f"my.toml: {message}"):
         validate(raw, "my.toml")
+
+
+def test_stop_time_is_the_end_time_and_the_steps_count_from_start_time():
+    s = validate(with_(start_time=1.0, stop_time=3.0), "my.toml")
+    assert (s.start_time, s.stop_time, s.plant_steps) == (1.0, 3.0, 2000)
+    assert validate(with_(start_time=-0.5), "my.toml").plant_steps == 1500
 
 
 def test_all_problems_are_reported_at_once():

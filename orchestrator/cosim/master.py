@@ -16,8 +16,9 @@ integer index, so no time drifts). At each sample t_k:
 ``delay_steps = d``
     5. the command applied over [t_k, t_{k+1}) is u_{k-d}; before t_d it is u_0.
 
-If ``stop_time`` is not a whole number of controller steps, the last
-controller step is shortened to end exactly at ``stop_time``. Before the
+The run covers [start_time, stop_time], both absolute times as in FMI. If
+it is not a whole number of controller steps, the last controller step is
+shortened to end exactly at ``stop_time``. Before the
 first sample the master sets the controller inputs from the plant's initial
 outputs, and the plant inputs from the controller's resulting outputs.
 

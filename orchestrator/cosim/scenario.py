@@ -3,12 +3,12 @@
 Schema (every key is checked; unknown keys are errors)::
 
     name = "paper_c1"              # required; also the name of the CSV
-    stop_time = 20.0               # required, > 0 [s]
+    stop_time = 20.0               # required: the end time [s] as in FMI, > start_time
     start_time = 0.0               # optional [s]
     fmi_version = 2                # optional: 2 (build/fmus) or 3 (build/fmus/fmi3, pythonfmu3)
     output_interval = 0.001        # optional [s], a multiple of plant.step (default: plant.step)
-                                   # stop_time must be a whole number of plant steps; when it is not
-                                   # one of controller steps, the last controller step is shorter
+                                   # stop_time - start_time must be a whole number of plant steps; when
+                                   # it is not one of controller steps, the last controller step is shorter
     description = "..."            # optional
 
     [plant]                        # and [controller], both required
@@ -51,6 +51,7 @@ except ModuleNotFoundError:  # Python 3.10
 from ..errors import FlexcosimError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+_MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
 _ROLES = ("plant", "controller")
 _BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
 
@@ -103,7 +104,7 @@ class Scenario:
     @property
     def plant_steps(self):
         """Number of plant steps from start_time to stop_time (validated to be whole)."""
-        return int(round(self.stop_time / self.plant.step))
+        return int(round((self.stop_time - self.start_time) / self.plant.step))
 
     def fmu_path(self, role, fmu_dir):
         """The .fmu file of ``role``: a path (relative to the scenario file) or a built model."""
@@ -119,8 +120,8 @@ class Scenario:
 
 
 def _whole(ratio):
-    """True when ``ratio`` is an integer >= 1 up to rounding."""
-    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
+    """True when ``ratio`` is an integer >= 1 up to rounding (False for inf and nan)."""
+    return math.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
 
 
 def _is_number(value):
@@ -227,8 +228,12 @@ def validate(raw, source="<scenario>"):
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         check.problem("name", f"may hold only letters, digits, '_', '.', '-' (it names files), got {name!r}")
-    stop_time = check.number(raw, "stop_time", "stop_time", positive=True)
+    stop_time = check.number(raw, "stop_time", "stop_time")
     start_time = check.number(raw, "start_time", "start_time", default=0.0)
+    if stop_time is not None and stop_time <= start_time:
+        check.problem("stop_time", f"must be > {start_time!r} s, the start_time (stop_time is the end time, "
+                                   f"not a duration), got {stop_time!r} s")
+        stop_time = None
     plant = _component(check, raw.get("plant", {}), "plant")
     controller = _component(check, raw.get("controller", {}), "controller")
     master = check.table(raw.get("master", {}), "master", ("algorithm", "delay_steps", "divergence_limit"))
@@ -248,9 +253,13 @@ def validate(raw, source="<scenario>"):
                                              f"(got ratio {ratio:.9g})")
         if output_interval is not None and not _whole(output_interval / plant.step):
             check.problem("output_interval", f"must be an integer multiple of plant.step = {plant.step:g} s")
-        if stop_time and not _whole(stop_time / plant.step):
-            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s), "
-                                       f"got {stop_time:g} s")
+        steps = None if stop_time is None else (stop_time - start_time) / plant.step
+        if steps is not None and steps > _MAX_STEPS:
+            check.problem("stop_time", f"from start_time = {start_time:g} s to {stop_time:g} s is {steps:.3g} "
+                                       f"plant steps of {plant.step:g} s, more than the 2**53 that can be counted")
+        elif steps is not None and not _whole(steps):
+            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s) after "
+                                       f"start_time = {start_time:g} s, got {stop_time:g} s")
     fmi_version = raw.get("fmi_version", 2)
     if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
         check.problem("fmi_version", f"must be 2 or 3, got {fmi_version!r}")

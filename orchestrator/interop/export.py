@@ -128,7 +128,7 @@ def ssd_tree(scenario, facts):
         SubElement(connections, q(SSD_NS, "Connection"), {"startElement": src_role, "startConnector": src,
                                                           "endElement": dst_role, "endConnector": dst})
     SubElement(root, q(SSD_NS, "DefaultExperiment"), {"startTime": repr(scenario.start_time),
-                                                      "stopTime": repr(scenario.start_time + scenario.stop_time)})
+                                                      "stopTime": repr(scenario.stop_time)})
     return root
 
 
