@@ -118,3 +118,14 @@ def test_sweep_is_the_cartesian_product_in_order():
     assert [(s.controller.step, s.delay_steps) for _, s in runs] == [
         (v["controller.step"], v["master.delay_steps"]) for v, _ in runs]
     assert runs[4][1].name == "t-004"
+
+
+@pytest.mark.parametrize("sweep, message", [
+    ({"controller.step": [0.001, 1e308]}, "s.toml [sweep run 1]: controller.step: must be an integer multiple"),
+    ({"controller.step": [0.001, -0.001]}, "s.toml [sweep run 1]: controller.step: must be > 0"),
+    ({"plant.step.x": [1]}, "s.toml [sweep run 0]: plant.step.x: plant.step is not a table"),
+])
+def test_a_bad_sweep_value_names_its_run(sweep, message):
+    with pytest.raises(ScenarioError) as error:
+        expand(validate(with_(sweep=sweep), "s.toml"))
+    assert len(error.value.problems) == 1 and message in error.value.problems[0]

@@ -287,15 +287,18 @@ def parse_assignment(text):
         raise ScenarioError([f"--set {text!r}: {value!r} is neither a TOML value nor a bare word"]) from None
 
 
-def apply(raw, key, value):
-    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed)."""
+def apply(raw, key, value, source="<scenario>"):
+    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed).
+
+    ``source`` names the scenario (file, sweep run) in the error for a key whose parent is not a table.
+    """
     raw = copy.deepcopy(raw)
     node = raw
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ScenarioError([f"{key}: {'.'.join(parts[:i + 1])} is not a table"])
+            raise ScenarioError([f"{source}: {key}: {'.'.join(parts[:i + 1])} is not a table"])
         node = child
     node[parts[-1]] = value
     return raw
@@ -313,7 +316,7 @@ def load(path, overrides=()):
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError([f"{path}: not valid TOML: {error}"]) from None
     for text in overrides:
-        raw = apply(raw, *parse_assignment(text))
+        raw = apply(raw, *parse_assignment(text), source=path)
     return validate(raw, path)
 
 
@@ -325,9 +328,10 @@ def expand(scenario):
     base = {k: v for k, v in scenario.raw.items() if k != "sweep"}
     runs = []
     for i, combo in enumerate(itertools.product(*(values for _, values in scenario.sweep))):
+        source = f"{scenario.source} [sweep run {i}]"
         raw = base
         for key, value in zip(keys, combo):
-            raw = apply(raw, key, value)
-        raw = apply(raw, "name", f"{scenario.name}-{i:03d}")
-        runs.append((dict(zip(keys, combo)), validate(raw, f"{scenario.source} [sweep run {i}]")))
+            raw = apply(raw, key, value, source)
+        raw = apply(raw, "name", f"{scenario.name}-{i:03d}", source)
+        runs.append((dict(zip(keys, combo)), validate(raw, source)))
     return runs
