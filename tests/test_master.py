@@ -1,4 +1,6 @@
 """The master's sampled-data semantics, checked against the equations row by row."""
+import re
+
 import numpy as np
 import pytest
 
@@ -96,6 +98,19 @@ def test_a_run_goes_from_start_time_to_stop_time(cosim):
     # the loop is time-invariant: the same motion as from 0, up to the rounding of the step times
     plain = cosim(dict(raw, stop_time=0.5)).table
     assert np.allclose(shifted[Q].to_numpy(), plain[Q].to_numpy(), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("raw, message", [
+    (scenario(stop=1e9), "1000000000001 rows x 19 columns x 8 bytes = 138.2 TiB, more than "
+                         "master.max_result_bytes = 4 GiB"),
+    (scenario(stop=1.0, max_result_bytes=1000), "1001 rows x 19 columns x 8 bytes = 148.6 KiB, more than "
+                                                "master.max_result_bytes = 1000 B"),
+])
+def test_a_run_whose_results_exceed_the_limit_is_refused_before_it_starts(cosim, raw, message):
+    from orchestrator.cosim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=re.escape(f"test.toml: stop_time: the results would take {message}")):
+        cosim(raw)
 
 
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):

@@ -58,6 +58,7 @@ def test_step_study_sweeps_both_observers_over_the_issue_grid():
     (with_(start_time=2.0), "stop_time: must be > 2.0 s, the start_time \\(stop_time is the end time"),
     (with_(start_time=0.0005), "stop_time: must be a whole number of plant steps \\(0.001 s\\) after start_time"),
     (with_(start_time=math.inf), "start_time: must be a finite number, got inf"),
+    (with_(master__max_result_bytes=0), "master.max_result_bytes: must be > 0"),
 ])
 def test_schema_errors_name_file_and_key(raw, message):
     with pytest.raises(ScenarioError, match=f"my.toml: {message}"):

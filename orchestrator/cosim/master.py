@@ -25,6 +25,11 @@ outputs, and the plant inputs from the controller's resulting outputs.
 Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
 for any angle: a plant output whose declared unit is rad) is checked at every recorded row and every sample. It stops
 the run, which is marked diverged at that time; rows up to it are kept.
+
+The table is allocated up front, so a run whose table would exceed
+``master.max_result_bytes`` is refused before it starts: a fixed-step run's
+size is known, and refusing at once beats running for hours into an
+out-of-memory error.
 """
 import collections
 import math
@@ -35,6 +40,25 @@ import pandas as pd
 
 from .instance import FmuError
 from .results import Results
+from .scenario import ScenarioError
+
+
+def _size(n_bytes):
+    """``n_bytes`` in binary units, for messages."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n_bytes < 1024 or unit == "TiB":
+            return f"{n_bytes:.4g} {unit}"
+        n_bytes /= 1024
+
+
+def _check_size(scenario, n_rows, n_columns):
+    """Raise ScenarioError if the results table would exceed ``scenario.max_result_bytes``."""
+    needed = n_rows * n_columns * 8
+    if needed > scenario.max_result_bytes:
+        raise ScenarioError([f"{scenario.source}: stop_time: the results would take {n_rows} rows x {n_columns} "
+                             f"columns x 8 bytes = {_size(needed)}, more than master.max_result_bytes = "
+                             f"{_size(scenario.max_result_bytes)}; shorten the run, raise output_interval or "
+                             f"raise the limit"])
 
 
 def run(system, scenario):
@@ -50,6 +74,11 @@ def run(system, scenario):
     Returns
     -------
     Results
+
+    Raises
+    ------
+    ScenarioError
+        The results table would exceed ``scenario.max_result_bytes``.
     """
     plant, controller = system.plant, system.controller
     p_out, c_out = plant.names("output"), controller.names("output")
@@ -67,7 +96,9 @@ def run(system, scenario):
     n_plant = scenario.plant_steps
     M = int(round((scenario.output_interval or h_p) / h_p))
     jacobi = scenario.algorithm == "jacobi"
-    rows = np.full((n_plant // M + 1, 1 + len(p_out) + len(c_out)), np.nan)
+    shape = (n_plant // M + 1, 1 + len(p_out) + len(c_out))
+    _check_size(scenario, *shape)
+    rows = np.full(shape, np.nan)
     n_rows = 0
     history = collections.deque()
     diverged_at, reason = None, ""

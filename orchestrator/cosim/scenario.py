@@ -22,6 +22,8 @@ Schema (every key is checked; unknown keys are errors)::
     algorithm = "gauss-seidel"     # or "jacobi"
     delay_steps = 0                # integer >= 0, in controller samples
     divergence_limit = 100.0       # |q| beyond this [rad] stops the run as diverged
+    max_result_bytes = 4294967296  # a run whose table (rows x columns x 8 bytes) would exceed this
+                                   # is refused before it starts (default 4 GiB)
 
     [[connections]]                # optional; default: connect outputs to inputs by name
     from = "plant.q_l1"
@@ -51,6 +53,7 @@ except ModuleNotFoundError:  # Python 3.10
 from ..errors import FlexcosimError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+MAX_RESULT_BYTES = 4 * 2**30
 _MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
 _ROLES = ("plant", "controller")
 _BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
@@ -87,6 +90,7 @@ class Scenario:
     algorithm: str = "gauss-seidel"
     delay_steps: int = 0
     divergence_limit: float = 100.0
+    max_result_bytes: float = MAX_RESULT_BYTES
     start_time: float = 0.0
     output_interval: float | None = None
     description: str = ""
@@ -236,7 +240,8 @@ def validate(raw, source="<scenario>"):
         stop_time = None
     plant = _component(check, raw.get("plant", {}), "plant")
     controller = _component(check, raw.get("controller", {}), "controller")
-    master = check.table(raw.get("master", {}), "master", ("algorithm", "delay_steps", "divergence_limit"))
+    master = check.table(raw.get("master", {}), "master",
+                         ("algorithm", "delay_steps", "divergence_limit", "max_result_bytes"))
     algorithm = check.string(master, "algorithm", "master.algorithm", default="gauss-seidel")
     if algorithm not in ALGORITHMS:
         check.problem("master.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
@@ -245,6 +250,8 @@ def validate(raw, source="<scenario>"):
         check.problem("master.delay_steps", f"must be an integer >= 0, got {delay!r}")
         delay = 0
     limit = check.number(master, "divergence_limit", "master.divergence_limit", positive=True, default=100.0)
+    max_bytes = check.number(master, "max_result_bytes", "master.max_result_bytes", positive=True,
+                             default=MAX_RESULT_BYTES)
     output_interval = check.number(raw, "output_interval", "output_interval", positive=True)
     if plant.step and controller.step:
         ratio = controller.step / plant.step
@@ -268,7 +275,7 @@ def validate(raw, source="<scenario>"):
     if check.problems:
         raise ScenarioError(check.problems)
     return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
-                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit,
+                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit, max_result_bytes=max_bytes,
                     output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
                     connections=connections, sweep=sweep, source=str(source), raw=raw)
 
