@@ -1,5 +1,7 @@
 """The master's sampled-data semantics, checked against the equations row by row."""
+import os
 import re
+import stat
 
 import numpy as np
 import pytest
@@ -111,6 +113,15 @@ def test_a_run_whose_results_exceed_the_limit_is_refused_before_it_starts(cosim,
 
     with pytest.raises(ScenarioError, match=re.escape(f"test.toml: stop_time: the results would take {message}")):
         cosim(raw)
+
+
+def test_result_files_get_the_permissions_of_the_figures(cosim, tmp_path):
+    """0666 less the umask, as open() creates files, not mkstemp's 0600."""
+    csv = results.write(cosim(scenario(stop=0.1)), tmp_path)
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in (csv, csv.with_suffix(".json")):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
 
 
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):

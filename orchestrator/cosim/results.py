@@ -9,7 +9,7 @@ latest controller sample t_k <= t.
 import dataclasses
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import pandas as pd
@@ -49,16 +49,19 @@ def ensure_folder(folder):
     return folder
 
 
-def _atomic_write(path, write):
+def _atomic_write(path, write, mode="w"):
+    """Write ``path`` through ``write(handle)`` into a temporary file beside it, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.part"
+    # created 0666 less the umask, as open() creates the figures (mkstemp would make it 0600)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
-        with os.fdopen(fd, "w", newline="") as handle:
+        with os.fdopen(fd, mode, newline=None if "b" in mode else "") as handle:
             write(handle)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

@@ -7,14 +7,13 @@ Jacobi. Exporting a gauss-seidel scenario therefore says that the exported
 system runs as ``master.algorithm = "jacobi"``, and a delay is an error.
 """
 import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
 from ..errors import FlexcosimError
 from ..cosim.resolve import ROLES
-from ..cosim.results import ensure_folder
+from ..cosim.results import _atomic_write, ensure_folder
 from ..cosim.system import open_system
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
@@ -152,22 +151,29 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
     Raises
     ------
     FlexcosimError
-        A delay (no SSP equivalent), or a scenario or FMU problem.
+        A delay (no SSP equivalent), ``out`` an existing folder, or a scenario, FMU or file problem.
     """
     from xml.etree.ElementTree import register_namespace
 
     scenario = resolved.scenario
+    out = Path(out)
+    if out.is_dir():
+        raise FlexcosimError(f"{out} is a folder; an SSP export is one archive file, e.g. {out / scenario.name}.ssp")
     facts = _system_facts(resolved, fmu_dir)
     for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS)):
         register_namespace(prefix, ns)
-    out = Path(out)
     ensure_folder(out.parent)
-    with tempfile.NamedTemporaryFile(dir=out.parent, suffix=".part", delete=False) as tmp:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+
+    def write(handle):
+        with zipfile.ZipFile(handle, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", _xml(ssd_tree(scenario, facts)))
             for role in ROLES:
                 z.write(facts["paths"][role], f"resources/{facts['paths'][role].name}")
-    Path(tmp.name).replace(out)
+
+    try:
+        _atomic_write(out, write, mode="wb")
+    except OSError as error:
+        raise FlexcosimError(f"cannot write {out}: {error.strerror or error}") from None
     return out
 
 
