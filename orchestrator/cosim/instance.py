@@ -1,6 +1,8 @@
 """One FMU instance driven through fmpy at the FMU2Slave level, by variable name."""
 import difflib
 import shutil
+import tempfile
+import zipfile
 from pathlib import Path
 
 from fmpy import extract, read_model_description
@@ -15,6 +17,7 @@ class FmuError(FlexcosimError):
 
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_FATAL = 4  # fmi2Fatal and fmi3Fatal: no further call is allowed on any instance, not even freeInstance
 
 
 def read_description(path):
@@ -26,6 +29,33 @@ def read_description(path):
         return read_model_description(str(path), validate=False)
     except Exception as error:  # fmpy raises bare Exceptions for malformed archives
         raise FmuError(f"{path} is not a readable FMU: {error}") from None
+
+
+def _check_pythonfmu_files(path, description):
+    """Raise FmuError if a pythonfmu FMU lacks the entry script its C layer loads: without it the host crashes."""
+    if not (description.generationTool or "").startswith("PythonFMU"):
+        return
+    pointer = "resources/slavemodule.txt"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            module = archive.read(pointer).decode(errors="replace").strip() if pointer in names else None
+    except zipfile.BadZipFile as error:
+        raise FmuError(f"{path} cannot be unpacked: {error}") from None
+    needed = pointer if module is None else f"resources/{module}.py"
+    if needed not in names:
+        raise FmuError(f"{path} is a {description.generationTool} FMU without {needed}, so it cannot run; "
+                       f"rebuild it")
+
+
+def _extract(path):
+    """Unpack an FMU into a new temporary folder, removed again if unpacking fails."""
+    folder = tempfile.mkdtemp(prefix=f"flexcosim-{Path(path).stem}-")
+    try:
+        return extract(str(path), folder)
+    except Exception as error:  # zipfile.BadZipFile (a bad CRC), zlib.error, OSError, fmpy's bare Exceptions
+        shutil.rmtree(folder, ignore_errors=True)
+        raise FmuError(f"{path} cannot be unpacked: {error}") from None
 
 
 def unit_of(variable):
@@ -59,7 +89,9 @@ class FmuInstance:
             raise FmuError(f"{self.path} does not support co-simulation")
         self.variables = {v.name: v for v in self.description.modelVariables}
         self.messages = []
-        self._unzip = extract(str(self.path))
+        self.fatal = False
+        _check_pythonfmu_files(self.path, self.description)
+        self._unzip = _extract(self.path)
         try:
             self.slave = instantiate_fmu(self._unzip, self.description, fmi_type="CoSimulation", debug_logging=True,
                                          logger=self._log)
@@ -80,11 +112,16 @@ class FmuInstance:
     def _last_message(self):
         return f" ({self.messages[-1]})" if self.messages else ""
 
+    def _failed(self, what, error):
+        """The FmuError for a failed call, noting a fatal status (see :meth:`close`)."""
+        self.fatal = self.fatal or getattr(error, "status", None) == _FATAL
+        return FmuError(f"{self.name}: {what} failed: {error}{self._last_message()}")
+
     def _call(self, what, fn, *args):
         try:
             return fn(*args)
         except Exception as error:
-            raise FmuError(f"{self.name}: {what} failed: {error}{self._last_message()}") from None
+            raise self._failed(what, error) from None
 
     def names(self, causality, unit=None):
         """Names of the variables of one causality (and ``unit``, if given), in model-description order."""
@@ -136,9 +173,17 @@ class FmuInstance:
         refs = self.refs(names)
         vr = (fmi2ValueReference * len(refs))(*refs)
         value = (fmi2Real * len(refs))()
-        fn = getattr(self.slave, fmi3_function if self.fmi3 else fmi2_function)
+        what = fmi3_function if self.fmi3 else fmi2_function
+        fn = getattr(self.slave, what)
         args = (self.slave.component, vr, len(refs), value) + ((len(refs),) if self.fmi3 else ())
-        return (lambda: fn(*args)), value
+
+        def call():
+            try:
+                fn(*args)
+            except Exception as error:  # fmpy raises FMICallException for a failing status
+                raise self._failed(f"{what} of {', '.join(names)}", error) from None
+
+        return call, value
 
     def real_reader(self, names):
         """A fast ``() -> list`` reading these Real variables."""
@@ -175,7 +220,7 @@ class FmuInstance:
         try:
             self._do_step(time, step_size)
         except Exception as error:  # fmpy raises FMICallException for a failing status
-            raise FmuError(f"{self.name}: doStep at t = {time:.9g} failed: {error}{self._last_message()}") from None
+            raise self._failed(f"doStep at t = {time:.9g}", error) from None
 
     def get_state(self):
         return self._call("getFMUstate", self.slave.getFMUState)
@@ -184,10 +229,14 @@ class FmuInstance:
         self._call("setFMUstate", self.slave.setFMUState, state)
 
     def close(self):
-        """Terminate, free the instance and remove its unpacked files."""
+        """Terminate, free the instance and remove its unpacked files.
+
+        After a fatal status FMI allows no further call, so the instance is only abandoned.
+        """
         try:
-            self.slave.terminate()
-            self.slave.freeInstance()
+            if not self.fatal:
+                self._call("terminate", self.slave.terminate)
+                self._call("freeInstance", self.slave.freeInstance)
         finally:
             shutil.rmtree(self._unzip, ignore_errors=True)
 

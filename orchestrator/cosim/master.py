@@ -79,6 +79,9 @@ def run(system, scenario):
     ------
     ScenarioError
         The results table would exceed ``scenario.max_result_bytes``.
+    FmuError
+        The FMUs cannot give or take their initial values (a failure after
+        the first step ends the run as diverged instead).
     """
     plant, controller = system.plant, system.controller
     p_out, c_out = plant.names("output"), controller.names("output")

@@ -1,4 +1,5 @@
 """From resolved parameters to connected FMU instances: the plant and one controller."""
+import contextlib
 import dataclasses
 
 from ..fmu.build import build_all
@@ -22,14 +23,20 @@ class System:
         return getattr(self, role)
 
     def close(self):
-        for role in ROLES:
-            self.instance(role).close()
+        _close(self.instance(role) for role in ROLES)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _close(instances):
+    """Close every instance, the others too when one fails (so no unpacked FMU is left behind)."""
+    with contextlib.ExitStack() as stack:
+        for inst in instances:
+            stack.callback(inst.close)
 
 
 def fmu_files(scenario, fmu_dir):
@@ -144,7 +151,6 @@ def open_system(resolved, fmu_dir="build/fmus"):
         for role in ROLES:
             instances[role].initialize(resolved.component(role).values, scenario.start_time)
     except BaseException:
-        for inst in instances.values():
-            inst.close()
+        _close(instances.values())
         raise
     return System(instances["plant"], instances["controller"], links)
