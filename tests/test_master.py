@@ -1,4 +1,6 @@
 """The master's sampled-data semantics, checked against the equations row by row."""
+import json
+import math
 import os
 import re
 import stat
@@ -122,6 +124,20 @@ def test_result_files_get_the_permissions_of_the_figures(cosim, tmp_path):
     os.umask(umask)
     for path in (csv, csv.with_suffix(".json")):
         assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+
+
+def test_result_json_is_strict_and_lists_the_non_finite_values(cosim, tmp_path):
+    res = cosim(scenario(stop=0.1))
+    res.info["metrics"] = {"settling_time_l1": math.nan, "ratio": math.inf, "iae_l1": 0.5}
+    csv = results.write(res, tmp_path)
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    meta = json.loads(csv.with_suffix(".json").read_text(), parse_constant=refuse)
+    assert meta["metrics"] == {"settling_time_l1": None, "ratio": None, "iae_l1": 0.5}
+    assert meta["non_finite"] == {"metrics.settling_time_l1": "nan", "metrics.ratio": "inf"}
+    assert "non_finite" not in results.read(csv).info
 
 
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):

@@ -1,4 +1,7 @@
-"""A run's results: the table, its status, and CSV files written atomically.
+"""A run's results: the table, its status, and CSV and JSON files written atomically.
+
+The JSON is strict (other tools parse it): a NaN or infinite value is written
+as null, and its dotted name and value are listed under ``non_finite``.
 
 A row at time t holds the plant outputs at t and the controller outputs in
 force from t on: the connected commands (``controller.i_m1``, ...) are the
@@ -8,6 +11,7 @@ latest controller sample t_k <= t.
 """
 import dataclasses
 import json
+import math
 import os
 import secrets
 from pathlib import Path
@@ -65,16 +69,47 @@ def _atomic_write(path, write, mode="w"):
         raise
 
 
+def strict_json(value, path="", non_finite=None):
+    """A copy of ``value`` with every NaN and infinite float replaced by None, for strict JSON.
+
+    Parameters
+    ----------
+    value : object
+        JSON-ready data: dicts, lists, tuples, numbers, strings, booleans, None.
+    path : str
+        The dotted name of ``value`` itself.
+    non_finite : dict, optional
+        Filled with dotted name -> ``"nan"``, ``"inf"`` or ``"-inf"`` for every value replaced.
+
+    Returns
+    -------
+    object
+        The same structure, safe for ``json.dumps(..., allow_nan=False)``.
+    """
+    non_finite = {} if non_finite is None else non_finite
+    if isinstance(value, dict):
+        return {k: strict_json(v, f"{path}.{k}" if path else str(k), non_finite) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v, f"{path}[{i}]", non_finite) for i, v in enumerate(value)]
+    if isinstance(value, float) and not math.isfinite(value):
+        non_finite[path] = repr(value)
+        return None
+    return value
+
+
 def write(results, folder):
     """Write ``<name>.csv`` (the table, full precision) and ``<name>.json`` (status), atomically.
 
-    The JSON is written last, so its presence marks a complete run.
+    The JSON is written last, so its presence marks a complete run. It is strict JSON: see the module notes.
     """
     folder = Path(folder)
     csv = folder / f"{results.name}.csv"
     try:
         _atomic_write(csv, lambda h: results.table.to_csv(h, index=False, float_format="%.17g"))
-        _atomic_write(folder / f"{results.name}.json", lambda h: json.dump(results.meta(), h, indent=2))
+        non_finite = {}
+        meta = strict_json(results.meta(), non_finite=non_finite)
+        meta["non_finite"] = non_finite
+        _atomic_write(folder / f"{results.name}.json", lambda h: json.dump(meta, h, indent=2, allow_nan=False))
     except OSError as error:
         raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
     return csv
@@ -86,6 +121,6 @@ def read(csv_path):
     meta = json.loads(csv_path.with_suffix(".json").read_text())
     table = pd.read_csv(csv_path)
     info = {k: v for k, v in meta.items()
-            if k not in ("name", "status", "diverged", "diverged_at", "reason", "wall_time", "rows")}
+            if k not in ("name", "status", "diverged", "diverged_at", "reason", "wall_time", "rows", "non_finite")}
     return Results(meta["name"], table, meta["diverged"], meta["diverged_at"], meta["reason"],
                    meta["wall_time"], info)
