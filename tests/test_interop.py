@@ -62,9 +62,10 @@ def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
         "alpha_l1": "0.2", "alpha_m2": "1.0", "R_cl2": "40.0", "observer_method": "rk4"}
 
 
-def test_exports_write_the_start_and_stop_time(tmp_path, fmu_dir):
-    """stop_time is the end time in both formats."""
-    resolved = resolve(load(SCENARIOS / "paper_c1.toml", ["start_time=1", "stop_time=2"]))
+def test_exports_write_the_start_and_stop_time_and_ieee_values(tmp_path, fmu_dir):
+    """stop_time is the end time in both formats, and an infinite parameter is the xs:double INF."""
+    sets = ["start_time=1", "stop_time=2", "plant.parameters.i_max1=inf"]
+    resolved = resolve(load(SCENARIOS / "paper_c1.toml", sets))
     osp = ElementTree.parse(export.osp(resolved, tmp_path / "osp", fmu_dir)).getroot()
     assert osp.findtext(f"{{{export.OSP_NS}}}StartTime") == "1.0"
     archive = export.ssp(resolved, tmp_path / "c1.ssp", fmu_dir)
@@ -73,6 +74,9 @@ def test_exports_write_the_start_and_stop_time(tmp_path, fmu_dir):
         ssd = ElementTree.fromstring(z.read("SystemStructure.ssd"))
     experiment = ssd.find(f"{{{export.SSD_NS}}}DefaultExperiment").attrib
     assert (experiment["startTime"], experiment["stopTime"]) == ("1.0", "2.0")
+    values = {p.get("name"): p[0].get("value") for p in ssd.iter(f"{{{export.SSV_NS}}}Parameter")}
+    assert values["i_max1"] == "INF"
+    assert not list(tmp_path.glob("*.part")) and not list(tmp_path.glob(".*"))
 
 
 def _parameter_set(archive):

@@ -4,6 +4,8 @@ from pathlib import Path
 
 import pytest
 
+from orchestrator.cosim.instance import FmuInstance
+from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import ScenarioError, expand, load, parse_assignment, validate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -69,6 +71,21 @@ def test_stop_time_is_the_end_time_and_the_steps_count_from_start_time():
     s = validate(with_(start_time=1.0, stop_time=3.0), "my.toml")
     assert (s.start_time, s.stop_time, s.plant_steps) == (1.0, 3.0, 2000)
     assert validate(with_(start_time=-0.5), "my.toml").plant_steps == 1500
+
+
+def test_non_finite_parameters_go_to_the_parameter_checks(fmu_dir):
+    lifted = resolve(load(SCENARIOS / "paper_c1.toml", ["plant.parameters.i_max1=inf"]))
+    assert lifted.plant_parameters.i_max1 == math.inf and lifted.plant.values["i_max1"] == math.inf
+    with FmuInstance(lifted.scenario.fmu_path("plant", fmu_dir), "plant") as plant:
+        plant.initialize(lifted.plant.values)
+        plant.set(["i_m1", "i_m2"], [5.0, 5.0])
+        plant.step(0.0, 1e-3)
+        assert plant.get(["tau_1", "tau_2"]) == [5.0, 1.2]  # motor 1 unclipped, motor 2 at the default limit
+    for value, message in (("nan", "i_max1 = nan must be > 0"), ("-inf", "i_max1 = -inf must be > 0")):
+        with pytest.raises(ScenarioError, match=f"plant.parameters.i_max1: FlexJointPlant \\(plant\\): .*{message}"):
+            resolve(load(SCENARIOS / "paper_c1.toml", [f"plant.parameters.i_max1={value}"]))
+    with pytest.raises(ScenarioError, match="plant.parameters.a1: .*a1 = inf must be finite"):
+        resolve(load(SCENARIOS / "paper_c1.toml", ["plant.parameters.a1=inf"]))
 
 
 def test_all_problems_are_reported_at_once():

@@ -16,7 +16,7 @@ Schema (every key is checked; unknown keys are errors)::
                                    # (relative to the scenario file)
     step = 0.001                   # communication step [s], > 0
     [plant.parameters]             # optional: FMU parameter values, checked against the FMU
-    i_max1 = 1.2
+    i_max1 = 1.2                   # a TOML inf or nan is passed on to the parameter checks
 
     [master]                       # optional
     algorithm = "gauss-seidel"     # or "jacobi"
@@ -186,7 +186,8 @@ def _component(check, data, role):
         check.problem(f"{role}.parameters", "must be a table")
         parameters = {}
     for name, value in parameters.items():
-        if isinstance(value, (dict, list)) or (isinstance(value, float) and not math.isfinite(value)):
+        # a non-finite float (TOML inf, nan) is left to the typed parameter checks: i_max = inf is valid
+        if isinstance(value, (dict, list)):
             check.problem(f"{role}.parameters.{name}", f"must be a number, string or boolean, got {value!r}")
     return Component(fmu=fmu, step=step, parameters=dict(parameters))
 

@@ -6,6 +6,7 @@ Neither format can express the master's ``gauss-seidel`` ordering or a
 Jacobi. Exporting a gauss-seidel scenario therefore says that the exported
 system runs as ``master.algorithm = "jacobi"``, and a delay is an error.
 """
+import math
 import shutil
 import zipfile
 from pathlib import Path
@@ -43,6 +44,8 @@ def _system_facts(resolved, fmu_dir):
 def _text(value, kind):
     if kind == "Boolean":
         return "true" if value else "false"
+    if kind == "Real" and not math.isfinite(value):  # xs:double spells them INF, -INF, NaN
+        return {math.inf: "INF", -math.inf: "-INF"}.get(value, "NaN")
     return repr(float(value)) if kind == "Real" else str(value)
 
 
