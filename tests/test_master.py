@@ -1,4 +1,10 @@
 """The master's sampled-data semantics, checked against the equations row by row."""
+import json
+import math
+import os
+import re
+import stat
+
 import numpy as np
 import pytest
 
@@ -83,6 +89,55 @@ def test_last_controller_step_is_shortened_to_the_stop_time(cosim):
     assert t.time.iloc[-1] == pytest.approx(1.0) and len(t) == 1001
     changes = t.time[np.r_[True, np.any(np.diff(t[U].to_numpy(), axis=0) != 0, axis=1)]]
     assert list(np.round(changes, 9)) == [0.0, 0.3, 0.6, 0.9, 1.0]
+
+
+def test_a_run_goes_from_start_time_to_stop_time(cosim):
+    """stop_time is the end time as in FMI: rows from start_time to stop_time, samples at start + k h_c."""
+    raw = scenario(h_c=0.005, h_p=0.001, stop=1.5)
+    shifted = cosim(dict(raw, start_time=1.0)).table
+    assert len(shifted) == 501 and shifted.time.iloc[0] == 1.0 and shifted.time.iloc[-1] == pytest.approx(1.5)
+    assert np.allclose(shifted.time.to_numpy(), 1.0 + np.arange(501) * 0.001, rtol=0, atol=1e-12)
+    samples = shifted.time[np.r_[True, np.any(np.diff(shifted[U].to_numpy(), axis=0) != 0, axis=1)]]
+    assert np.allclose(samples.to_numpy(), 1.0 + np.arange(101) * 0.005, rtol=0, atol=1e-12)
+    # the loop is time-invariant: the same motion as from 0, up to the rounding of the step times
+    plain = cosim(dict(raw, stop_time=0.5)).table
+    assert np.allclose(shifted[Q].to_numpy(), plain[Q].to_numpy(), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("raw, message", [
+    (scenario(stop=1e9), "1000000000001 rows x 19 columns x 8 bytes = 138.2 TiB, more than "
+                         "master.max_result_bytes = 4 GiB"),
+    (scenario(stop=1.0, max_result_bytes=1000), "1001 rows x 19 columns x 8 bytes = 148.6 KiB, more than "
+                                                "master.max_result_bytes = 1000 B"),
+])
+def test_a_run_whose_results_exceed_the_limit_is_refused_before_it_starts(cosim, raw, message):
+    from orchestrator.cosim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=re.escape(f"test.toml: stop_time: the results would take {message}")):
+        cosim(raw)
+
+
+def test_result_files_get_the_permissions_of_the_figures(cosim, tmp_path):
+    """0666 less the umask, as open() creates files, not mkstemp's 0600."""
+    csv = results.write(cosim(scenario(stop=0.1)), tmp_path)
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in (csv, csv.with_suffix(".json")):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+
+
+def test_result_json_is_strict_and_lists_the_non_finite_values(cosim, tmp_path):
+    res = cosim(scenario(stop=0.1))
+    res.info["metrics"] = {"settling_time_l1": math.nan, "ratio": math.inf, "iae_l1": 0.5}
+    csv = results.write(res, tmp_path)
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+
+    meta = json.loads(csv.with_suffix(".json").read_text(), parse_constant=refuse)
+    assert meta["metrics"] == {"settling_time_l1": None, "ratio": None, "iae_l1": 0.5}
+    assert meta["non_finite"] == {"metrics.settling_time_l1": "nan", "metrics.ratio": "inf"}
+    assert "non_finite" not in results.read(csv).info
 
 
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):

@@ -1,8 +1,11 @@
 """Scenario files: the shipped ones, the strict schema, --set overrides and sweep expansion."""
+import math
 from pathlib import Path
 
 import pytest
 
+from orchestrator.cosim.instance import FmuInstance
+from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import ScenarioError, expand, load, parse_assignment, validate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -51,10 +54,38 @@ def test_step_study_sweeps_both_observers_over_the_issue_grid():
     (with_(controller__parameters=[1]), "controller.parameters: must be a table"),
     (with_(sweep={"controller.step": 0.01}), "sweep.controller.step: must be a non-empty array"),
     (with_(fmi_version=4), "fmi_version: must be 2 or 3, got 4"),
+    (with_(stop_time=1e308), "stop_time: from start_time = 0 s to 1e\\+308 s is inf plant steps of 0.001 s"),
+    (with_(controller__step=1e308), "controller.step: must be an integer multiple N >= 1 of plant.step = 0.001 s "
+                                    "\\(got ratio inf\\)"),
+    (with_(start_time=2.0), "stop_time: must be > 2.0 s, the start_time \\(stop_time is the end time"),
+    (with_(start_time=0.0005), "stop_time: must be a whole number of plant steps \\(0.001 s\\) after start_time"),
+    (with_(start_time=math.inf), "start_time: must be a finite number, got inf"),
+    (with_(master__max_result_bytes=0), "master.max_result_bytes: must be > 0"),
 ])
 def test_schema_errors_name_file_and_key(raw, message):
     with pytest.raises(ScenarioError, match=f"my.toml: {message}"):
         validate(raw, "my.toml")
+
+
+def test_stop_time_is_the_end_time_and_the_steps_count_from_start_time():
+    s = validate(with_(start_time=1.0, stop_time=3.0), "my.toml")
+    assert (s.start_time, s.stop_time, s.plant_steps) == (1.0, 3.0, 2000)
+    assert validate(with_(start_time=-0.5), "my.toml").plant_steps == 1500
+
+
+def test_non_finite_parameters_go_to_the_parameter_checks(fmu_dir):
+    lifted = resolve(load(SCENARIOS / "paper_c1.toml", ["plant.parameters.i_max1=inf"]))
+    assert lifted.plant_parameters.i_max1 == math.inf and lifted.plant.values["i_max1"] == math.inf
+    with FmuInstance(lifted.scenario.fmu_path("plant", fmu_dir), "plant") as plant:
+        plant.initialize(lifted.plant.values)
+        plant.set(["i_m1", "i_m2"], [5.0, 5.0])
+        plant.step(0.0, 1e-3)
+        assert plant.get(["tau_1", "tau_2"]) == [5.0, 1.2]  # motor 1 unclipped, motor 2 at the default limit
+    for value, message in (("nan", "i_max1 = nan must be > 0"), ("-inf", "i_max1 = -inf must be > 0")):
+        with pytest.raises(ScenarioError, match=f"plant.parameters.i_max1: FlexJointPlant \\(plant\\): .*{message}"):
+            resolve(load(SCENARIOS / "paper_c1.toml", [f"plant.parameters.i_max1={value}"]))
+    with pytest.raises(ScenarioError, match="plant.parameters.a1: .*a1 = inf must be finite"):
+        resolve(load(SCENARIOS / "paper_c1.toml", ["plant.parameters.a1=inf"]))
 
 
 def test_all_problems_are_reported_at_once():
@@ -105,3 +136,14 @@ def test_sweep_is_the_cartesian_product_in_order():
     assert [(s.controller.step, s.delay_steps) for _, s in runs] == [
         (v["controller.step"], v["master.delay_steps"]) for v, _ in runs]
     assert runs[4][1].name == "t-004"
+
+
+@pytest.mark.parametrize("sweep, message", [
+    ({"controller.step": [0.001, 1e308]}, "s.toml [sweep run 1]: controller.step: must be an integer multiple"),
+    ({"controller.step": [0.001, -0.001]}, "s.toml [sweep run 1]: controller.step: must be > 0"),
+    ({"plant.step.x": [1]}, "s.toml [sweep run 0]: plant.step.x: plant.step is not a table"),
+])
+def test_a_bad_sweep_value_names_its_run(sweep, message):
+    with pytest.raises(ScenarioError) as error:
+        expand(validate(with_(sweep=sweep), "s.toml"))
+    assert len(error.value.problems) == 1 and message in error.value.problems[0]

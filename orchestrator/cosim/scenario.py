@@ -3,12 +3,12 @@
 Schema (every key is checked; unknown keys are errors)::
 
     name = "paper_c1"              # required; also the name of the CSV
-    stop_time = 20.0               # required, > 0 [s]
+    stop_time = 20.0               # required: the end time [s] as in FMI, > start_time
     start_time = 0.0               # optional [s]
     fmi_version = 2                # optional: 2 (build/fmus) or 3 (build/fmus/fmi3, pythonfmu3)
     output_interval = 0.001        # optional [s], a multiple of plant.step (default: plant.step)
-                                   # stop_time must be a whole number of plant steps; when it is not
-                                   # one of controller steps, the last controller step is shorter
+                                   # stop_time - start_time must be a whole number of plant steps; when
+                                   # it is not one of controller steps, the last controller step is shorter
     description = "..."            # optional
 
     [plant]                        # and [controller], both required
@@ -16,12 +16,14 @@ Schema (every key is checked; unknown keys are errors)::
                                    # (relative to the scenario file)
     step = 0.001                   # communication step [s], > 0
     [plant.parameters]             # optional: FMU parameter values, checked against the FMU
-    i_max1 = 1.2
+    i_max1 = 1.2                   # a TOML inf or nan is passed on to the parameter checks
 
     [master]                       # optional
     algorithm = "gauss-seidel"     # or "jacobi"
     delay_steps = 0                # integer >= 0, in controller samples
     divergence_limit = 100.0       # |q| beyond this [rad] stops the run as diverged
+    max_result_bytes = 4294967296  # a run whose table (rows x columns x 8 bytes) would exceed this
+                                   # is refused before it starts (default 4 GiB)
 
     [[connections]]                # optional; default: connect outputs to inputs by name
     from = "plant.q_l1"
@@ -51,6 +53,8 @@ except ModuleNotFoundError:  # Python 3.10
 from ..errors import FlexcosimError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+MAX_RESULT_BYTES = 4 * 2**30
+_MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
 _ROLES = ("plant", "controller")
 _BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
 
@@ -86,6 +90,7 @@ class Scenario:
     algorithm: str = "gauss-seidel"
     delay_steps: int = 0
     divergence_limit: float = 100.0
+    max_result_bytes: float = MAX_RESULT_BYTES
     start_time: float = 0.0
     output_interval: float | None = None
     description: str = ""
@@ -103,7 +108,7 @@ class Scenario:
     @property
     def plant_steps(self):
         """Number of plant steps from start_time to stop_time (validated to be whole)."""
-        return int(round(self.stop_time / self.plant.step))
+        return int(round((self.stop_time - self.start_time) / self.plant.step))
 
     def fmu_path(self, role, fmu_dir):
         """The .fmu file of ``role``: a path (relative to the scenario file) or a built model."""
@@ -119,8 +124,8 @@ class Scenario:
 
 
 def _whole(ratio):
-    """True when ``ratio`` is an integer >= 1 up to rounding."""
-    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
+    """True when ``ratio`` is an integer >= 1 up to rounding (False for inf and nan)."""
+    return math.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
 
 
 def _is_number(value):
@@ -181,7 +186,8 @@ def _component(check, data, role):
         check.problem(f"{role}.parameters", "must be a table")
         parameters = {}
     for name, value in parameters.items():
-        if isinstance(value, (dict, list)) or (isinstance(value, float) and not math.isfinite(value)):
+        # a non-finite float (TOML inf, nan) is left to the typed parameter checks: i_max = inf is valid
+        if isinstance(value, (dict, list)):
             check.problem(f"{role}.parameters.{name}", f"must be a number, string or boolean, got {value!r}")
     return Component(fmu=fmu, step=step, parameters=dict(parameters))
 
@@ -227,11 +233,16 @@ def validate(raw, source="<scenario>"):
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         check.problem("name", f"may hold only letters, digits, '_', '.', '-' (it names files), got {name!r}")
-    stop_time = check.number(raw, "stop_time", "stop_time", positive=True)
+    stop_time = check.number(raw, "stop_time", "stop_time")
     start_time = check.number(raw, "start_time", "start_time", default=0.0)
+    if stop_time is not None and stop_time <= start_time:
+        check.problem("stop_time", f"must be > {start_time!r} s, the start_time (stop_time is the end time, "
+                                   f"not a duration), got {stop_time!r} s")
+        stop_time = None
     plant = _component(check, raw.get("plant", {}), "plant")
     controller = _component(check, raw.get("controller", {}), "controller")
-    master = check.table(raw.get("master", {}), "master", ("algorithm", "delay_steps", "divergence_limit"))
+    master = check.table(raw.get("master", {}), "master",
+                         ("algorithm", "delay_steps", "divergence_limit", "max_result_bytes"))
     algorithm = check.string(master, "algorithm", "master.algorithm", default="gauss-seidel")
     if algorithm not in ALGORITHMS:
         check.problem("master.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
@@ -240,6 +251,8 @@ def validate(raw, source="<scenario>"):
         check.problem("master.delay_steps", f"must be an integer >= 0, got {delay!r}")
         delay = 0
     limit = check.number(master, "divergence_limit", "master.divergence_limit", positive=True, default=100.0)
+    max_bytes = check.number(master, "max_result_bytes", "master.max_result_bytes", positive=True,
+                             default=MAX_RESULT_BYTES)
     output_interval = check.number(raw, "output_interval", "output_interval", positive=True)
     if plant.step and controller.step:
         ratio = controller.step / plant.step
@@ -248,9 +261,13 @@ def validate(raw, source="<scenario>"):
                                              f"(got ratio {ratio:.9g})")
         if output_interval is not None and not _whole(output_interval / plant.step):
             check.problem("output_interval", f"must be an integer multiple of plant.step = {plant.step:g} s")
-        if stop_time and not _whole(stop_time / plant.step):
-            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s), "
-                                       f"got {stop_time:g} s")
+        steps = None if stop_time is None else (stop_time - start_time) / plant.step
+        if steps is not None and steps > _MAX_STEPS:
+            check.problem("stop_time", f"from start_time = {start_time:g} s to {stop_time:g} s is {steps:.3g} "
+                                       f"plant steps of {plant.step:g} s, more than the 2**53 that can be counted")
+        elif steps is not None and not _whole(steps):
+            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s) after "
+                                       f"start_time = {start_time:g} s, got {stop_time:g} s")
     fmi_version = raw.get("fmi_version", 2)
     if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
         check.problem("fmi_version", f"must be 2 or 3, got {fmi_version!r}")
@@ -259,7 +276,7 @@ def validate(raw, source="<scenario>"):
     if check.problems:
         raise ScenarioError(check.problems)
     return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
-                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit,
+                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit, max_result_bytes=max_bytes,
                     output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
                     connections=connections, sweep=sweep, source=str(source), raw=raw)
 
@@ -278,15 +295,18 @@ def parse_assignment(text):
         raise ScenarioError([f"--set {text!r}: {value!r} is neither a TOML value nor a bare word"]) from None
 
 
-def apply(raw, key, value):
-    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed)."""
+def apply(raw, key, value, source="<scenario>"):
+    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed).
+
+    ``source`` names the scenario (file, sweep run) in the error for a key whose parent is not a table.
+    """
     raw = copy.deepcopy(raw)
     node = raw
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
-            raise ScenarioError([f"{key}: {'.'.join(parts[:i + 1])} is not a table"])
+            raise ScenarioError([f"{source}: {key}: {'.'.join(parts[:i + 1])} is not a table"])
         node = child
     node[parts[-1]] = value
     return raw
@@ -304,7 +324,7 @@ def load(path, overrides=()):
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError([f"{path}: not valid TOML: {error}"]) from None
     for text in overrides:
-        raw = apply(raw, *parse_assignment(text))
+        raw = apply(raw, *parse_assignment(text), source=path)
     return validate(raw, path)
 
 
@@ -316,9 +336,10 @@ def expand(scenario):
     base = {k: v for k, v in scenario.raw.items() if k != "sweep"}
     runs = []
     for i, combo in enumerate(itertools.product(*(values for _, values in scenario.sweep))):
+        source = f"{scenario.source} [sweep run {i}]"
         raw = base
         for key, value in zip(keys, combo):
-            raw = apply(raw, key, value)
-        raw = apply(raw, "name", f"{scenario.name}-{i:03d}")
-        runs.append((dict(zip(keys, combo)), validate(raw, f"{scenario.source} [sweep run {i}]")))
+            raw = apply(raw, key, value, source)
+        raw = apply(raw, "name", f"{scenario.name}-{i:03d}", source)
+        runs.append((dict(zip(keys, combo)), validate(raw, source)))
     return runs
