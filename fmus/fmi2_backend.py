@@ -3,6 +3,7 @@
 The builder bundles this file, or :mod:`fmus.fmi3_backend`, into an FMU as
 ``fmi_backend.py``; the glue is the same for both versions.
 """
+import math
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Causality as Causality  # noqa: F401
@@ -30,12 +31,24 @@ class Float(Real):
         return node
 
 
+#: What a doStep returns for each severity. pythonfmu 0.7.0 turns a true result into fmi2OK and a false
+#: one into fmi2Discard; it has no way for a slave to return fmi2Warning or fmi2Error (an exception
+#: gives fmi2Fatal and crashes the host later). So a step with a warning is fmi2OK, a refused one fmi2Discard.
+STEP_RESULTS = {Status.ok: True, Status.warning: True, Status.discard: False, Status.error: False}
+
+#: The value getters pythonfmu calls, with the value a getter returns for a variable it cannot read.
+GETTERS = {"get_real": math.nan, "get_integer": 0, "get_boolean": False, "get_string": ""}
+#: The value setters pythonfmu calls.
+SETTERS = ("set_real", "set_integer", "set_boolean", "set_string")
+
+
 def declare_time(slave):
     """FMI 2.0 has no independent variable to declare."""
 
 
 def step_done(slave, current_time, step_size):
-    """Nothing to record after a step in FMI 2.0."""
+    """What to record after a step: nothing in FMI 2.0 (an empty dict)."""
+    return {}
 
 
 def model_description(slave, units, to_xml):

@@ -3,12 +3,24 @@
 The builder bundles this file, or :mod:`fmus.fmi2_backend`, into an FMU as
 ``fmi_backend.py``; the glue is the same for both versions.
 """
+import math
+
 from pythonfmu3 import Fmi3Causality as Causality  # noqa: F401
 from pythonfmu3 import Fmi3Initial as Initial  # noqa: F401
 from pythonfmu3 import Fmi3Slave as Slave  # noqa: F401
 from pythonfmu3 import Fmi3Variability as Variability  # noqa: F401
-from pythonfmu3 import Float64, String, Unit  # noqa: F401
+from pythonfmu3 import Fmi3StepResult, Float64, String, Unit  # noqa: F401
 from pythonfmu3.enums import Fmi3Status as Status  # noqa: F401
+
+#: What a doStep returns for each severity: pythonfmu3 returns the ``status`` of the result as it is.
+STEP_RESULTS = {status: Fmi3StepResult(status=status)
+                for status in (Status.ok, Status.warning, Status.discard, Status.error)}
+
+#: The value getters pythonfmu3 calls, with the value a getter returns for a variable it cannot read.
+GETTERS = {"get_float64": math.nan, "get_int32": 0, "get_int64": 0, "get_uint64": 0, "get_boolean": False,
+           "get_string": ""}
+#: The value setters pythonfmu3 calls.
+SETTERS = ("set_float64", "set_int32", "set_int64", "set_uint64", "set_boolean", "set_string")
 
 
 class Float(Float64):
@@ -30,8 +42,8 @@ def declare_time(slave):
 
 
 def step_done(slave, current_time, step_size):
-    """Advance the independent variable to the end of the step."""
-    slave.time = current_time + step_size
+    """What to record after a step: the independent variable at the end of the step."""
+    return {"time": current_time + step_size}
 
 
 def model_description(slave, units, to_xml):

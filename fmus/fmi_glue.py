@@ -7,36 +7,83 @@ units. :class:`GlueSlave` declares every variable once with its unit and
 description, and ``get/setFMUstate`` save every attribute named in
 ``state_attributes`` (the runtimes save only registered variables).
 
-No Python exception may leave an FMI call: pythonfmu 0.7.0 reports it as
-fmi2Fatal after releasing the slave object, and releases it again in
-fmi2FreeInstance, which crashes the host. So bad parameters are logged with
-status fmi2Error at exitInitializationMode, and every later doStep is refused
-with fmi2Discard, naming the problem again.
+No Python exception of any kind may leave an FMI call: pythonfmu 0.7.0
+reports it as fmi2Fatal after releasing the slave object, and releases it
+again in fmi2FreeInstance, which crashes the host. A KeyboardInterrupt (a
+BaseException, raised wherever Python code runs when Ctrl-C arrives) takes
+the same path. So every method the runtime calls catches BaseException:
+
+- bad parameters are logged with status fmi2Error at exitInitializationMode,
+  and every later doStep is refused, naming the problem again;
+- a wrong doStep (before exitInitializationMode, a step that is not finite
+  and > 0) is refused and leaves the state as it was;
+- a KeyboardInterrupt sets :attr:`GlueSlave.interrupted`; inside doStep the
+  step is refused with :data:`fmus.faults.INTERRUPTED` in its log message
+  and the state is that before the step; in any other call the call
+  completes and the next doStep reports it;
+- getters return a defined value (NaN for a Real that cannot be computed),
+  setters skip a value they cannot set, and setFMUstate refuses anything that
+  is not a state of this FMU (see :func:`fmus.faults.checked_state`); each logs.
+
+One window remains that no ``try`` can close: a SIGINT that arrives while
+the host is calling into the FMU is raised at the very first instruction of
+the method the runtime calls, before its ``try``. :class:`_SigintGuard`, put
+in front of the host's SIGINT handler when the first instance is created in
+the main thread, defers exactly those: in the frame of one of these methods
+it records the interrupt for the next doStep instead of raising; anywhere
+else it calls the host's handler.
+
+A refused doStep returns the runtime's closest status (``fmi_backend.STEP_RESULTS``):
+fmi3Error in FMI 3.0, fmi2Discard in FMI 2.0 (pythonfmu 0.7.0 cannot return fmi2Error).
+A doStep changes the instance in one ``__dict__.update``, so that an
+interrupt leaves either the old state or the new one.
 """
 import copy
 import dataclasses
+import json
+import math
+import signal
+import threading
 
+from . import faults
 from . import fmi_backend as fmi
 from .controller import interface
 from .numerics import euler_step, rk4_integrate
 
 Causality, Status = fmi.Causality, fmi.Status
 
+#: Interrupts caught by the static state (de)serializers, which have no instance: the next doStep reports them.
+_STATIC_INTERRUPTS = []
+#: Serialised in place of a state that cannot be serialised.
+_NOT_A_STATE_BLOB = json.dumps({faults.NOT_A_STATE: "serializeFMUstate could not serialize this state"}).encode()
+
 
 class GlueSlave(fmi.Slave):
-    """Base slave: declaration helpers, units and complete FMU state."""
+    """Base slave: declaration helpers, units, complete FMU state, and FMI calls that never raise."""
 
     author = "flexcosim"
     license = "MIT"
+    _serialized = (None, b"")  # the last (state, bytes) of _fmu_state_to_bytes: its two calls must agree
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _guard_sigint()
         self.state_attributes = []
+        self.finite_attributes = {"now"}  # state attributes that must be finite in a restored state
         self._units = []
+        self._output_names = []
         self.failure = ""
+        self.mode = "instantiated"  # then "initialization", "stepping", "terminated"
+        self.now = 0.0  # the current communication point [s]
+        self.state_attributes.append("now")
+        self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
+        self._pending = ""  # the call it arrived in, until a doStep has reported it
         self._cache_key, self._cache = None, None
-        self._revision = 0  # bumped whenever the internal state changes, for :meth:`cached`
+        self._nonfinite = set()  # outputs last seen non-finite (logged when they become so)
+        self._revision = 0  # bumped whenever the internal state changes, for :meth:`output_values`
         fmi.declare_time(self)
+        if "time" in self.state_attributes:
+            self.finite_attributes.add("time")
 
     def declare(self, name, causality, unit, description, getter=None, start=None):
         """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it)."""
@@ -45,6 +92,7 @@ class GlueSlave(fmi.Slave):
             kwargs["variability"] = fmi.Variability.fixed
         elif causality == Causality.output:
             kwargs["initial"] = fmi.Initial.exact
+            self._output_names.append(name)
         if getter is None:
             setattr(self, name, float(start))
             self.state_attributes.append(name)
@@ -73,67 +121,308 @@ class GlueSlave(fmi.Slave):
 
     def declare_signals(self, signals, causality, getter=None):
         """Register signals (:class:`fmus.signals.Signal`); outputs read ``getter(k)`` for the k-th."""
-        for k, signal in enumerate(signals):
+        for k, each in enumerate(signals):
             read = None if getter is None else (lambda k=k: getter(k))
-            self.declare(signal.name, causality, signal.unit, signal.description, getter=read,
+            self.declare(each.name, causality, each.unit, each.description, getter=read,
                          start=None if read else 0.0)
 
-    def build_parameters(self, parameter_class):
-        """The parameter dataclass from the current values; a bad value raises ParameterError."""
-        return parameter_class(**{f.name: getattr(self, f.name) for f in dataclasses.fields(parameter_class)})
+    def build_parameters(self, parameter_class, values=None):
+        """The parameter dataclass from ``values`` (default: the current ones); a bad value raises ParameterError."""
+        values = vars(self) if values is None else values
+        return parameter_class(**{f.name: values[f.name] for f in dataclasses.fields(parameter_class)})
 
-    def cached(self, key, compute):
-        """``compute()``, recomputed only when ``key`` changes: each output is computed once per state change."""
+    def output_values(self, key, compute):
+        """The output vector ``compute()``, recomputed only when ``key`` changes; never raises.
+
+        Parameters
+        ----------
+        key : tuple
+            What the outputs depend on (the state revision and the inputs).
+        compute : callable
+            Returns every output, in the order they were declared.
+
+        Returns
+        -------
+        tuple of float
+            The outputs; all NaN (logged as an error) if ``compute`` raises. An output that
+            becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
+        """
         if key != self._cache_key:
-            self._cache_key, self._cache = key, compute()
+            try:
+                values = tuple(compute())
+            except Exception as error:  # see the module docstring
+                values = (math.nan,) * len(self._output_names)
+                self.log(f"outputs at t = {self.now!r} cannot be computed ({error!r}): all are NaN", Status.error)
+            self._note_nonfinite(values)
+            self._cache_key, self._cache = key, values
         return self._cache
+
+    def _note_nonfinite(self, values):
+        bad = {name: v for name, v in zip(self._output_names, values) if not math.isfinite(v)}
+        for name in bad.keys() - self._nonfinite:
+            self.log(f"output {name} = {bad[name]!r} at t = {self.now!r} is not finite", Status.warning)
+        self._nonfinite = set(bad)
 
     def configure(self):
         """Validate parameters and set up the internal state (subclasses); may raise ParameterError."""
 
     def advance(self, current_time, step_size):
-        """Advance the model over one communication step (subclasses)."""
+        """One communication step (subclasses), without changing the instance.
+
+        Returns
+        -------
+        values : dict
+            The new values of the attributes the step changes; the glue sets them all at once.
+        status : Status
+            ``Status.ok``, or ``Status.warning`` for a step that logged a warning.
+        """
         raise NotImplementedError
 
-    def exit_initialization_mode(self):
-        self._revision += 1
+    def derived(self, values):
+        """Attributes that follow from the saved ones, as a dict (hook); may raise ParameterError.
+
+        ``values`` maps every name of ``state_attributes`` to a value; setFMUstate calls this
+        before it changes anything, and refuses the state if it raises.
+        """
+        return {}
+
+    # -- FMI calls: each returns a defined result, no exception leaves it (see the module docstring) --
+
+    def _caught(self, call, error):
+        """Log an exception that an FMI call caught; a KeyboardInterrupt is reported by the next doStep."""
+        if isinstance(error, KeyboardInterrupt):
+            self.interrupted = True
+            self._pending = self._pending or call
+            self.log(f"{call} was {faults.INTERRUPTED}; the next doStep reports it", Status.error)
+        else:
+            self.log(f"{call} failed: {error!r}", Status.error)
+
+    def setup_experiment(self, start_time, *rest):
         try:
+            self.now = float(start_time)
+        except BaseException as error:
+            self._caught("setupExperiment", error)
+
+    def enter_initialization_mode(self):
+        try:
+            self.mode = "initialization"
+        except BaseException as error:
+            self._caught("enterInitializationMode", error)
+
+    def exit_initialization_mode(self):
+        try:
+            self._revision += 1
+            self.mode = "stepping"
             self.configure()
-        except Exception as error:  # see the module docstring
+        except Exception as error:  # bad parameters: every doStep is refused
             self.failure = f"{self.instance_name}: {error}"
             self.log(self.failure, Status.error)
+        except BaseException as error:
+            self.failure = f"{self.instance_name}: exitInitializationMode was {faults.INTERRUPTED}"
+            self._caught("exitInitializationMode", error)
+
+    def terminate(self):
+        try:
+            self.mode = "terminated"
+        except BaseException as error:
+            self._caught("terminate", error)
 
     def do_step(self, current_time, step_size):
-        if self.failure:
-            self.log(f"doStep refused: {self.failure}", Status.discard)
-            return False
+        revision = self._revision
         try:
-            self.advance(current_time, step_size)
-            self._revision += 1
+            return self._step(current_time, step_size)
+        except BaseException as error:
+            return self._step_failed(current_time, error, self._revision != revision)
+
+    def _refuse(self, message, status=Status.error):
+        self.log(message, status)
+        return fmi.STEP_RESULTS[status]
+
+    def _step(self, current_time, step_size):
+        if self._pending or _STATIC_INTERRUPTS:
+            where = self._pending or _STATIC_INTERRUPTS.pop()
+            self._pending = ""
+            return self._refuse(f"doStep at t = {current_time!r} refused: {where} was {faults.INTERRUPTED}")
+        if self.mode != "stepping":
+            why = "terminated" if self.mode == "terminated" else "not initialized (call exitInitializationMode first)"
+            return self._refuse(f"doStep at t = {current_time!r} refused: the FMU is {why}")
+        problem = faults.step_problem(current_time, step_size)
+        if problem:
+            return self._refuse(f"doStep at t = {current_time!r} refused: {problem}; the state is unchanged")
+        if self.failure:
+            return self._refuse(f"doStep refused: {self.failure}")
+        try:
+            values, status = self.advance(current_time, step_size)
         except Exception as error:  # see the module docstring
-            self.log(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
-            return False
-        fmi.step_done(self, current_time, step_size)
-        return True
+            return self._refuse(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
+        values.update(fmi.step_done(self, current_time, step_size), now=current_time + step_size,
+                      _revision=self._revision + 1)
+        result = fmi.STEP_RESULTS[status]
+        self.__dict__.update(values)  # the step takes effect here, at once
+        return result
+
+    def _step_failed(self, current_time, error, done):
+        if not isinstance(error, KeyboardInterrupt):
+            return self._refuse(f"doStep at t = {current_time!r} failed: {error!r}; the state is unchanged")
+        self.interrupted = True
+        if done:  # it arrived after the step took effect: the step stands, the next doStep reports it
+            self._pending = f"doStep at t = {current_time!r}"
+            return fmi.STEP_RESULTS[Status.ok]
+        return self._refuse(f"doStep at t = {current_time!r} was {faults.INTERRUPTED}; the state is unchanged")
+
+    def _get_fmu_state(self):
+        try:
+            return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
+        except BaseException as error:
+            self._caught("getFMUstate", error)
+            return {faults.NOT_A_STATE: f"getFMUstate of {self.instance_name} failed ({error!r})"}
+
+    def _set_fmu_state(self, state):
+        try:
+            self._restore(state)
+        except BaseException as error:
+            self._caught("setFMUstate", error)
+
+    def _restore(self, state):
+        try:
+            values = faults.checked_state(state, self._get_fmu_state(), self.finite_attributes)
+            values.update(self.derived(values))
+        except Exception as error:  # StateError, ParameterError: change nothing
+            self.log(f"setFMUstate refused, {self.instance_name} is unchanged: {error}", Status.error)
+            return
+        values["_revision"] = self._revision + 1
+        self.__dict__.update(values)  # the state takes effect here, at once
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        try:
+            if GlueSlave._serialized[0] is state:  # the runtime asks for the size, then for the bytes
+                return GlueSlave._serialized[1]
+            blob = json.dumps(state).encode("utf-8")
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt):
+                _STATIC_INTERRUPTS.append("serializeFMUstate")
+            blob = _NOT_A_STATE_BLOB
+        GlueSlave._serialized = (state, blob)
+        return blob
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        try:
+            return json.loads(bytes(data).decode("utf-8"))  # setFMUstate checks what it is
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt):
+                _STATIC_INTERRUPTS.append("deSerializeFMUstate")
+            return {faults.NOT_A_STATE: f"the bytes given to deSerializeFMUstate are not a serialized FMU state"
+                                        f" ({type(error).__name__}: {error})"}
 
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
         return fmi.model_description(self, self._units, lambda: super(GlueSlave, self).to_xml(model_options))
 
-    def _get_fmu_state(self):
-        return {name: copy.deepcopy(getattr(self, name)) for name in self.state_attributes}
 
-    def _set_fmu_state(self, state):
-        for name, value in state.items():
-            setattr(self, name, copy.deepcopy(value))
-        self._revision += 1
+def _guarded_getter(name, fallback):
+    """The runtime's getter ``name``, which returns ``fallback`` (and logs) for a value it cannot read."""
+    base = getattr(fmi.Slave, name)
+
+    def get(self, vrs):
         try:
-            self.after_state_restored()
-        except Exception as error:  # see the module docstring
-            self.failure = f"{self.instance_name}: restored state is invalid: {error}"
-            self.log(self.failure, Status.error)
+            return base(self, vrs)
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt):
+                self._caught(name, error)
+            values = []
+            for vr in vrs:
+                try:
+                    values.extend(base(self, [vr]))
+                except BaseException as each:
+                    self._caught(f"{name} of {_variable_name(self, vr)} (returned {fallback!r})", each)
+                    values.append(fallback)
+            return values
 
-    def after_state_restored(self):
-        """Recompute whatever derives from the saved attributes (hook)."""
+    get.__name__ = get.__qualname__ = name
+    return get
+
+
+def _guarded_setter(name):
+    """The runtime's setter ``name``, which skips (and logs) a value it cannot set."""
+    base = getattr(fmi.Slave, name)
+
+    def set_(self, vrs, values):
+        try:
+            base(self, vrs, values)
+        except BaseException as error:
+            if isinstance(error, KeyboardInterrupt):
+                self._caught(name, error)
+            for vr, value in zip(vrs, values):
+                try:
+                    base(self, [vr], [value])
+                except BaseException as each:
+                    self._caught(f"{name} of {_variable_name(self, vr)} = {value!r} (ignored)", each)
+
+    set_.__name__ = set_.__qualname__ = name
+    return set_
+
+
+def _variable_name(slave, vr):
+    variable = slave.vars.get(vr)
+    return variable.name if variable is not None else f"value reference {vr!r} (no such variable)"
+
+
+for _name, _fallback in fmi.GETTERS.items():
+    setattr(GlueSlave, _name, _guarded_getter(_name, _fallback))
+for _name in fmi.SETTERS:
+    setattr(GlueSlave, _name, _guarded_setter(_name))
+del _name, _fallback
+
+#: The code of every method the runtimes call: a KeyboardInterrupt must not be raised in their frames.
+_ENTRY_CODES = frozenset(
+    getattr(getattr(GlueSlave, name), "__code__", None)
+    for name in ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate",
+                 "do_step", "_get_fmu_state", "_set_fmu_state", "_fmu_state_to_bytes", "_fmu_state_from_bytes",
+                 *fmi.GETTERS, *fmi.SETTERS)
+) - {None}
+
+
+class _SigintGuard:
+    """A SIGINT handler in front of the host's: no KeyboardInterrupt in the frame of an FMI call's method.
+
+    Python raises KeyboardInterrupt in whatever frame runs when it handles the signal. In the
+    frame of a method the runtime calls (:data:`_ENTRY_CODES`), that can be its first
+    instruction, before its ``try``: the exception would reach the runtime, which crashes the
+    host. There the guard records the interrupt on the instance (the next doStep reports it,
+    see :meth:`GlueSlave._step`); in every other frame it calls the host's handler.
+    """
+
+    def __init__(self, previous):
+        self.previous_sigint_handler = previous
+
+    def __call__(self, signum, frame):
+        if frame is not None and frame.f_code in _ENTRY_CODES:
+            slave = frame.f_locals.get("self")
+            call = f"an FMI call ({frame.f_code.co_name})"
+            if isinstance(slave, GlueSlave):
+                slave.interrupted = True
+                slave._pending = slave._pending or call
+            else:  # a static method of the state serialisation
+                _STATIC_INTERRUPTS.append(call)
+            return None
+        return self.previous_sigint_handler(signum, frame)
+
+
+def _guard_sigint():
+    """Put a :class:`_SigintGuard` in front of the SIGINT handler, unless one of this FMU is already in its chain."""
+    try:
+        if threading.current_thread() is not threading.main_thread():
+            return  # Python runs signal handlers in the main thread only: no KeyboardInterrupt elsewhere
+        current = handler = signal.getsignal(signal.SIGINT)
+        while handler is not None:
+            if isinstance(handler, _SigintGuard):
+                return
+            handler = getattr(handler, "previous_sigint_handler", None)
+        if callable(current):  # not SIG_IGN, SIG_DFL or a handler outside Python: those raise nothing
+            signal.signal(signal.SIGINT, _SigintGuard(current))
+    except Exception:  # noqa: BLE001 - a host that forbids it keeps its handler as it is
+        pass
 
 
 class ControllerSlave(GlueSlave):
@@ -162,22 +451,23 @@ class ControllerSlave(GlueSlave):
 
     def outputs(self):
         y = self.measurements()
-        return self.cached((self._revision, *y), lambda: interface.outputs(self.law, self._P, self.x_c, y))
+        return self.output_values((self._revision, *y), lambda: interface.outputs(self.law, self._P, self.x_c, y))
 
     def configure(self):
         self._P = self.build_parameters(self.law.Parameters)
         for options in interface.options(self.law):
             self.build_parameters(options)
 
-    def after_state_restored(self):
-        self._P = self.build_parameters(self.law.Parameters)
+    def derived(self, values):
+        for options in interface.options(self.law):
+            self.build_parameters(options, values)
+        return {"_P": self.build_parameters(self.law.Parameters, values)}
 
     def advance(self, current_time, step_size):
         if not self.law.STATES:
-            return
+            return {}, Status.ok
         y = self.measurements()
         f = lambda x: self.law.state_derivative(self._P, x, y)  # noqa: E731
         if self.observer_method == "euler":
-            self.x_c = euler_step(f, self.x_c, step_size)
-        else:
-            self.x_c = rk4_integrate(f, self.x_c, step_size, self.max_step)
+            return {"x_c": euler_step(f, self.x_c, step_size)}, Status.ok
+        return {"x_c": rk4_integrate(f, self.x_c, step_size, self.max_step)}, Status.ok

@@ -127,10 +127,13 @@ def momenta(P, q_l2, v):
 
 
 def hamiltonian(P, x):
-    """Stored energy H(q, p) [J]: kinetic plus spring energy."""
+    """Stored energy H(q, p) [J]: kinetic plus spring energy; +inf where it overflows (H >= 0)."""
     v = velocities(P, x)
     kinetic = 0.5 * sum(pi * vi for pi, vi in zip(x[4:8], v))
-    spring = 0.5 * (P.k_s1 * (x[0] - x[2]) ** 2 + P.k_s2 * (x[1] - x[3]) ** 2)
+    try:
+        spring = 0.5 * (P.k_s1 * (x[0] - x[2]) ** 2 + P.k_s2 * (x[1] - x[3]) ** 2)
+    except OverflowError:  # float ** raises where * would give inf
+        return math.inf
     return kinetic + spring
 
 

@@ -1,5 +1,5 @@
 """FMU glue of the flexible-joint robot (eq. ``sys``)."""
-from ..fmi_glue import Causality, GlueSlave
+from ..fmi_glue import Causality, GlueSlave, Status
 from ..numerics import Tolerances, dopri5_integrate
 from . import flexjoint
 
@@ -14,6 +14,7 @@ class FlexJointPlant(GlueSlave):
         self.x = [0.0] * 8
         self.h_next = 1e-3
         self.state_attributes += ["x", "h_next"]
+        self.finite_attributes |= {"x", "h_next"}
         self._P, self._tol = flexjoint.PlantParameters(), Tolerances()
         self.declare_signals(flexjoint.OUTPUTS, Causality.output, getter=lambda k: self.outputs()[k])
 
@@ -22,18 +23,20 @@ class FlexJointPlant(GlueSlave):
 
     def outputs(self):
         i_m = self.commands()
-        return self.cached((self._revision, *i_m), lambda: flexjoint.outputs(self._P, self.x, i_m))
+        return self.output_values((self._revision, *i_m), lambda: flexjoint.outputs(self._P, self.x, i_m))
 
     def configure(self):
         self._P = self.build_parameters(flexjoint.PlantParameters)
         self._tol = self.build_parameters(Tolerances)
         self.x = self.build_parameters(flexjoint.InitialState).state(self._P)
 
-    def after_state_restored(self):
-        self._P = self.build_parameters(flexjoint.PlantParameters)
-        self._tol = self.build_parameters(Tolerances)
+    def derived(self, values):
+        self.build_parameters(flexjoint.InitialState, values)
+        return {"_P": self.build_parameters(flexjoint.PlantParameters, values),
+                "_tol": self.build_parameters(Tolerances, values)}
 
     def advance(self, current_time, step_size):
         tau = flexjoint.motor_torque(self._P, *self.commands())
         f = lambda x: flexjoint.derivatives(self._P, x, tau)  # noqa: E731
-        self.x, self.h_next = dopri5_integrate(f, self.x, step_size, self._tol.rtol, self._tol.atol, self.h_next)
+        x, h_next = dopri5_integrate(f, self.x, step_size, self._tol.rtol, self._tol.atol, self.h_next)
+        return {"x": x, "h_next": h_next}, Status.ok

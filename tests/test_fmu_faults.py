@@ -1,0 +1,383 @@
+"""Wrong calls and bad values (issue 8): every FMU call returns a defined status and nothing crashes the host.
+
+pythonfmu 0.7.0 lets an FMI 2.0 slave return only fmi2OK or fmi2Discard from doStep (an exception
+becomes fmi2Fatal, and the host crashes later), and only fmi2OK from every other call. So a refused
+doStep is fmi2Discard (2) in FMI 2.0 and fmi3Error (3) in FMI 3.0; the other calls return OK and log
+the error. The cases that crashed the process before are run in a subprocess, so that a crash is a
+failed assertion (a negative return code), not a lost test session.
+"""
+import json
+import math
+import os
+import queue
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from fmus import faults
+from orchestrator.cosim.instance import FmuInstance
+from orchestrator.registry import MODELS
+
+ROOT = Path(__file__).resolve().parents[1]
+FATAL = 4
+#: The status of a refused doStep: fmi2Discard (pythonfmu 0.7.0 has no fmi2Error for a slave), fmi3Error.
+REFUSED = {2: 2, 3: 3}
+
+
+@pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
+def fmi(request):
+    return request.param
+
+
+@pytest.fixture
+def fmu_file(request, fmi):
+    """``fmu_file(model)``: the path of a freshly built FMU of the test's FMI version."""
+    if fmi == 2:
+        paths = request.getfixturevalue("fmu_paths")
+        return lambda model: paths[model]
+    root = request.getfixturevalue("fmu3_root")
+    return lambda model: root / "fmi3" / f"{model}.fmu"
+
+
+@pytest.fixture
+def open_fmu(fmu_file):
+    opened = []
+
+    def _open(model, parameters=None, initialize=True):
+        inst = FmuInstance(fmu_file(model), f"{model}{len(opened)}")
+        opened.append(inst)
+        if initialize:
+            inst.initialize(parameters)
+        return inst
+
+    yield _open
+    for inst in opened:
+        inst.close()
+
+
+def all_messages(*instances):
+    """Every message of the instances: pythonfmu may deliver one to another instance's logger."""
+    return [m for inst in instances for m in inst.messages]
+
+
+def run_isolated(code, *args, timeout=120):
+    """Run ``code`` (a Python snippet) in a fresh interpreter that imports this worktree; return the process."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, env=env, cwd=ROOT)
+
+
+class Child:
+    """A Python snippet in a subprocess that imports this worktree, read line by line.
+
+    :meth:`line` fails at once, with the return code and the end of stderr, when the process ends
+    (a crash: a negative return code) instead of writing the line it waits for.
+    """
+
+    def __init__(self, code, *args):
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+        self.process = subprocess.Popen([sys.executable, "-c", textwrap.dedent(code), *map(str, args)], cwd=ROOT,
+                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self._lines = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.process.stdout:
+            self._lines.put(line.strip())
+        self._lines.put(None)
+
+    def line(self, timeout=60):
+        line = self._lines.get(timeout=timeout)
+        if line is None:
+            self.process.wait(timeout=timeout)
+            pytest.fail(f"the process ended with return code {self.process.returncode}:\n"
+                        f"{self.process.stderr.read()[-2000:]}")
+        return line
+
+    def interrupt(self):
+        self.process.send_signal(signal.SIGINT)
+
+    def finish(self, timeout=60):
+        """Wait for the process to end; its return code and stderr."""
+        try:
+            self.process.wait(timeout=timeout)
+        finally:
+            self.process.kill()
+        return self.process.returncode, self.process.stderr.read()
+
+
+def serialized(inst):
+    """The instance's whole state, serialised: equal bytes mean an unchanged instance."""
+    state = inst.get_state()
+    try:
+        return inst.slave.serializeFMUState(state)
+    finally:
+        inst.slave.freeFMUState(state)
+
+
+# -- 1. No exception leaves an FMI call, not even a KeyboardInterrupt -------------------------------------------
+
+_INTERRUPTED_LOOP = """
+    import json, signal, sys
+    from orchestrator.cosim.instance import FmuError, FmuInstance
+    from fmus import faults
+
+    plant_path, ctrl_path, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    plant, ctrl = FmuInstance(plant_path, "plant"), FmuInstance(ctrl_path, "ctrl")
+    plant.initialize()
+    ctrl.initialize()
+    counts = dict(fmu=0, host=0)
+    other = []
+    t, h = 0.0, 0.01
+    print("ready", flush=True)
+    while True:
+        try:
+            if counts["fmu"] + counts["host"] + len(other) >= n:
+                break
+            ctrl.set(["q_l1", "q_l2", "q_m1", "q_m2"], plant.get(["q_l1", "q_l2", "q_m1", "q_m2"]))
+            plant.set(["i_m1", "i_m2"], ctrl.get(["i_m1", "i_m2"]))
+            plant.step(t, h)
+            ctrl.step(t, h)
+            t += h
+            continue
+        except KeyboardInterrupt:  # it arrived in this script or in fmpy, outside the FMU
+            counts["host"] += 1
+        except FmuError as error:  # the FMU caught it and refused the step
+            last = plant.messages[-1:] + ctrl.messages[-1:]
+            if any(faults.INTERRUPTED in m for m in last):
+                counts["fmu"] += 1
+            else:
+                other.append(str(error))
+        print("ack", flush=True)
+    q = plant.get(["q_l1", "q_l2"])
+    plant.close()
+    ctrl.close()
+    print(json.dumps(dict(counts, other=other, t=t, q=q)), flush=True)
+"""
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3], ids=["fmi2", "fmi3"])
+def test_ctrl_c_inside_fmu_calls_never_crashes_the_process(request, fmi_version):
+    """SIGINT at random moments while a loop sets, steps and reads two FMUs: each interrupt is either a
+    KeyboardInterrupt in the host or a step the FMU refuses as interrupted; the loop goes on, the process
+    exits cleanly. (Before: the interrupt left doStep, pythonfmu released the slave twice: segfault.)"""
+    if fmi_version == 2:
+        paths = request.getfixturevalue("fmu_paths")
+        plant, ctrl = paths["FlexJointPlant"], paths["SatIntPbc"]
+    else:
+        root = request.getfixturevalue("fmu3_root") / "fmi3"
+        plant, ctrl = root / "FlexJointPlant.fmu", root / "SatIntPbc.fmu"
+    rng = random.Random(8)
+    signals, totals = 10, dict(fmu=0, host=0)
+    for trial in range(3):
+        child = Child(_INTERRUPTED_LOOP, plant, ctrl, signals)
+        assert child.line() == "ready"
+        for _ in range(signals):
+            threading.Event().wait(rng.uniform(0.002, 0.03))
+            child.interrupt()
+            assert child.line() == "ack"
+        summary = json.loads(child.line())
+        returncode, stderr = child.finish()
+        assert returncode == 0, f"trial {trial}: return code {returncode}\n{stderr[-2000:]}"
+        assert "Fatal py exception" not in stderr
+        assert summary["other"] == [], summary
+        assert summary["t"] > 0.0 and all(math.isfinite(q) for q in summary["q"])  # it stepped on after each
+        for key in totals:
+            totals[key] += summary[key]
+    assert totals["fmu"] >= 1, totals  # some interrupts did land inside an FMU call
+
+
+# -- 3. Wrong calls are refused and leave the instance usable ----------------------------------------------------
+
+@pytest.mark.parametrize("model", list(MODELS))
+@pytest.mark.parametrize("step", [0.0, -1e-3, math.nan, math.inf, -math.inf])
+def test_a_step_that_is_not_finite_and_positive_is_refused_and_changes_nothing(open_fmu, fmi, model, step):
+    inst = open_fmu(model)
+    inst.set([inst.names("input")[0]], [0.4])
+    inst.step(0.0, 0.01)
+    before, outputs = serialized(inst), inst.get(inst.names("output"))
+    with pytest.raises(FMICallException) as refused:
+        inst.slave.doStep(0.01, step)
+    assert refused.value.status == REFUSED[fmi] != FATAL
+    assert any(f"the step size {step!r} must be finite and > 0" in m for m in inst.messages)
+    assert serialized(inst) == before  # before: the controllers integrated backwards over a negative step
+    assert inst.get(inst.names("output")) == outputs
+    inst.step(0.01, 0.01)  # a valid step still works
+    assert serialized(inst) != before
+
+
+def test_a_non_finite_time_is_refused(open_fmu, fmi):
+    inst = open_fmu("SatIntPbc")
+    with pytest.raises(FMICallException) as refused:
+        inst.slave.doStep(math.nan, 0.01)
+    assert refused.value.status == REFUSED[fmi]
+    inst.step(0.0, 0.01)
+
+
+@pytest.mark.parametrize("model", ["FlexJointPlant", "SatIntPbc"])
+def test_do_step_before_exit_initialization_mode_is_refused(open_fmu, fmi, model):
+    inst = open_fmu(model, initialize=False)
+    with pytest.raises(FMICallException) as refused:  # just instantiated
+        inst.slave.doStep(0.0, 0.01)
+    assert refused.value.status == REFUSED[fmi] != FATAL
+    if fmi == 2:
+        inst.slave.setupExperiment(None, 0.0)
+        inst.slave.enterInitializationMode()
+    else:
+        inst.slave.enterInitializationMode(None, 0.0)
+    with pytest.raises(FMICallException) as refused:  # in initialization mode
+        inst.slave.doStep(0.0, 0.01)
+    assert refused.value.status == REFUSED[fmi]
+    assert any("call exitInitializationMode first" in m for m in inst.messages), inst.messages
+    inst.slave.exitInitializationMode()
+    inst.step(0.0, 0.01)
+
+
+_BAD_STATES = """
+    import json, math, sys
+    from fmpy.fmi1 import FMICallException
+    from orchestrator.cosim.instance import FmuInstance
+
+    plant = FmuInstance(sys.argv[1], "plant")
+    ctrl = FmuInstance(sys.argv[2], "ctrl")
+    plant.initialize({"q_l2_0": 0.3})
+    ctrl.initialize({"observer_method": "euler"})
+    ctrl.set(["q_l1"], [0.2])
+    plant.set(["i_m1"], [0.5])
+    for inst in (plant, ctrl):
+        inst.step(0.0, 0.01)
+
+    def blob(inst):
+        state = inst.get_state()
+        data = bytes(inst.slave.serializeFMUState(state))
+        inst.slave.freeFMUState(state)
+        return data
+
+    good = {"plant": blob(plant), "ctrl": blob(ctrl)}
+    plant_state = json.loads(good["plant"])
+    changed = lambda name, **values: json.dumps(dict(json.loads(good[name]), **values)).encode()
+    both = (plant, ctrl)
+    bad = {  # name: (bytes, the instances they are not a state of)
+        "garbage": (b"garbage", both), "empty": (b"", both), "bad utf-8": (b"\\xff\\xfe", both),
+        "a list": (b"[1, 2]", both), "no keys": (b"{}", both), "truncated": (good["ctrl"][:-7], both),
+        "the plant's state": (good["plant"], (ctrl,)), "the controller's state": (good["ctrl"], (plant,)),
+        "a NaN state": (changed("plant", x=[math.nan] * 8), (plant,)),
+        "a short state": (changed("plant", x=[0.0] * 7), (plant,)),
+        "a string for a number": (changed("plant", h_next="1e-3"), (plant,)),
+        "an extra key": (changed("plant", extra=1.0), (plant,)),
+        "a bad parameter": (changed("plant", rtol=-1.0), (plant,)),
+        "a bad choice": (changed("ctrl", observer_method="trapezoid"), (ctrl,)),
+    }
+    failures = {}
+    for name, (data, targets) in bad.items():
+        for inst in targets:
+            for attempt in range(2):
+                before, seen = blob(inst), len(plant.messages) + len(ctrl.messages)
+                try:
+                    state = inst.slave.deserializeFMUState(data)
+                    inst.slave.setFMUState(state)
+                    inst.slave.freeFMUState(state)
+                except FMICallException as error:
+                    failures[f"{name} -> {inst.name}"] = error.status
+                    continue
+                new = (plant.messages + ctrl.messages)[seen:]
+                if blob(inst) != before or not any("setFMUstate refused" in m for m in new):
+                    failures[f"{name} -> {inst.name}"] = new
+    for inst in (plant, ctrl):
+        inst.step(0.01, 0.01)  # still usable
+    state = ctrl.slave.deserializeFMUState(good["ctrl"])  # a real state still restores
+    ctrl.slave.setFMUState(state)
+    restored = blob(ctrl) == good["ctrl"]
+    plant.close()
+    ctrl.close()
+    print(json.dumps(dict(failures=failures, restored=restored)))
+"""
+
+
+def test_deserializing_bytes_that_are_not_a_state_changes_nothing(fmu_file):
+    """Each bad blob, twice, on each instance: deSerializeFMUstate and setFMUstate return without fmi2Fatal,
+    setFMUstate logs why it refuses, the instance is unchanged and steps on. (Before: fmi2Fatal, then a crash.)"""
+    done = run_isolated(_BAD_STATES, fmu_file("FlexJointPlant"), fmu_file("SatIntPbc"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads(done.stdout.splitlines()[-1])
+    assert summary == {"failures": {}, "restored": True}
+
+
+_OVERFLOW = """
+    import json, math, sys
+    from fmpy.fmi1 import FMICallException
+    from orchestrator.cosim.instance import FmuInstance
+
+    plant = FmuInstance(sys.argv[1], "plant")
+    plant.initialize({"q_l1_0": 1e308, "dq_m1_0": 1e308})
+    ctrl = FmuInstance(sys.argv[2], "ctrl")
+    ctrl.initialize()
+    result = {}
+    get = lambda inst, refs: list((inst.slave.getFloat64 if inst.fmi3 else inst.slave.getReal)(refs))
+    for inst in (plant, ctrl):
+        names = inst.names("output")
+        if inst is ctrl:
+            inst.set(["q_m1"], [1e200])  # H_c = K_I/2 (q_m1 - q_ref)^2 overflows
+        try:
+            one_by_one = [get(inst, inst.refs([n]))[0] for n in names]
+            together = get(inst, inst.refs(names))
+        except FMICallException as error:
+            result[inst.name] = error.status
+            continue
+        result[inst.name] = dict(zip(names, map(repr, together)), same=repr(one_by_one) == repr(together))
+    try:  # a value reference that does not exist: NaN, and the setter skips it
+        result["unknown"] = repr(get(plant, [9999, plant.refs(["q_l2"])[0]]))
+        (plant.slave.setFloat64 if plant.fmi3 else plant.slave.setReal)([9999], [1.0])
+    except FMICallException as error:
+        result["unknown"] = error.status
+    result["messages"] = plant.messages + ctrl.messages
+    plant.close()
+    ctrl.close()
+    print(json.dumps(result))
+"""
+
+
+def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
+    """getReal of every output after an init whose H overflows (q_l1_0 = 1e308) returns, without fmi2Fatal:
+    H = inf; a controller output that cannot be computed is NaN; each is logged."""
+    done = run_isolated(_OVERFLOW, fmu_file("FlexJointPlant"), fmu_file("PiPbc"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.splitlines()[-1])
+    plant, ctrl, messages = result["plant"], result["ctrl"], result["messages"]
+    assert isinstance(plant, dict) and isinstance(ctrl, dict), result  # before: status 4, fmi2Fatal
+    assert plant["q_l1"] == "1e+308" and plant["H"] == "inf" and plant["same"]
+    assert ctrl["H_c"] == "nan" and ctrl["same"]
+    assert any("output H = inf" in m for m in messages), messages
+    assert any("[error] outputs at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages
+    assert result["unknown"] == "[nan, 0.0]"
+    assert any("value reference 9999 (no such variable)" in m for m in messages), messages
+
+
+def test_state_checks_name_the_problem():
+    template = {"x": [0.0, 0.0], "h": 1e-3, "on": False, "method": "rk4"}
+    ok = faults.checked_state({"x": [1, 2.5], "h": 2e-3, "on": True, "method": "euler"}, template, {"x"})
+    assert ok == {"x": [1.0, 2.5], "h": 2e-3, "on": True, "method": "euler"} and isinstance(ok["x"][0], float)
+    for state, problem in [
+        ({faults.NOT_A_STATE: "why"}, "why"),
+        ([1, 2], "JSON object"),
+        ({"x": [0.0, 0.0], "h": 1e-3, "on": False}, "missing \\['method'\\]"),
+        (dict(template, x=[0.0]), "x must be a list of 2"),
+        (dict(template, x=[0.0, math.inf]), "x\\[1\\] = inf must be finite"),
+        (dict(template, h="1"), "h must be a number"),
+        (dict(template, h=True), "h must be a number"),
+        (dict(template, on=1), "on must be true or false"),
+        (dict(template, method=2), "method must be a string"),
+    ]:
+        with pytest.raises(faults.StateError, match=problem):
+            faults.checked_state(state, template, {"x"})
+    assert faults.checked_state(dict(template, h=math.nan), template, {"x"})["h"] != 0.0  # h need not be finite
+    assert faults.step_problem(0.0, 1e-3) == ""
+    for t, h in [(0.0, 0.0), (0.0, -1.0), (0.0, math.nan), (0.0, math.inf), (math.inf, 1e-3)]:
+        assert faults.step_problem(t, h)
