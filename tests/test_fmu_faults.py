@@ -194,6 +194,44 @@ def test_ctrl_c_inside_fmu_calls_never_crashes_the_process(request, fmi_version)
     assert totals["fmu"] >= 1, totals  # some interrupts did land inside an FMU call
 
 
+_INTERRUPTED_RUN = """
+    import sys
+    sys.path.insert(0, "tests")
+    from conftest import resolved_scenario, scenario
+    from orchestrator.cosim import master
+    from orchestrator.cosim.system import open_system
+    from fmus import faults
+
+    fmu_dir, n = sys.argv[1], int(sys.argv[2])
+    resolved = resolved_scenario(scenario("SatIntPbc", h_c=0.01, h_p=0.01, stop=1000.0))
+    for k in range(n):
+        with open_system(resolved, fmu_dir) as system:
+            print("ready", flush=True)
+            try:
+                results = master.run(system, resolved.scenario)
+                print("returned", results.status, flush=True)
+            except KeyboardInterrupt as interrupt:
+                print("reraised" if faults.INTERRUPTED in str(interrupt) else "host", flush=True)
+"""
+
+
+def test_ctrl_c_during_a_run_comes_out_of_the_master_as_keyboard_interrupt(fmu_dir):
+    """Whether SIGINT lands in the master or inside an FMU call, master.run raises KeyboardInterrupt
+    (the FMU's refused step is re-raised), never returns a 'diverged' run, and the process exits cleanly."""
+    runs, seen = 12, []
+    child = Child(_INTERRUPTED_RUN, fmu_dir, runs)
+    rng = random.Random(9)
+    for _ in range(runs):
+        assert child.line() == "ready"
+        threading.Event().wait(rng.uniform(0.02, 0.1))
+        child.interrupt()
+        seen.append(child.line())
+    returncode, stderr = child.finish()
+    assert returncode == 0, stderr[-2000:]
+    assert set(seen) <= {"reraised", "host"}, seen
+    assert "reraised" in seen, seen  # most land inside an FMU's doStep
+
+
 # -- 3. Wrong calls are refused and leave the instance usable ----------------------------------------------------
 
 @pytest.mark.parametrize("model", list(MODELS))

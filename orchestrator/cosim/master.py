@@ -24,6 +24,10 @@ outputs, and the plant inputs from the controller's resulting outputs.
 Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
 for any angle: a plant output whose declared unit is rad) is checked at every recorded row and every sample. It stops
 the run, which is marked diverged at that time; rows up to it are kept.
+
+A KeyboardInterrupt that an FMU caught inside one of its calls (it says so
+in its log, see :data:`fmus.faults.INTERRUPTED`) is raised again here, so
+that Ctrl-C stops a run instead of marking it diverged.
 """
 import collections
 import math
@@ -31,6 +35,8 @@ import time as clock
 
 import numpy as np
 import pandas as pd
+
+from fmus import faults
 
 from .instance import FmuError
 from .results import Results
@@ -124,6 +130,8 @@ def run(system, scenario):
             controller.step(t_k, n * h_p)
             j += n
     except FmuError as error:
+        if _interrupted(plant, controller):
+            raise KeyboardInterrupt(str(error)) from None
         diverged_at = t0 + j * h_p
         reason = str(error)
     wall = clock.perf_counter() - started
@@ -132,3 +140,12 @@ def run(system, scenario):
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
                 plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time)
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+
+
+def _interrupted(*instances):
+    """True if an FMU's last log message says that a KeyboardInterrupt cut one of its calls short.
+
+    pythonfmu may deliver a message to the logger of another instance than its own, so every
+    instance's last message is read.
+    """
+    return any(faults.INTERRUPTED in m for inst in instances for m in inst.messages[-1:])
