@@ -11,7 +11,7 @@ from orchestrator.cosim.instance import FmuError, FmuInstance
 
 Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
 DQ = ["dq_l1", "dq_l2", "dq_m1", "dq_m2"]
-PLANT_OUT = Q + DQ + ["H", "tau_1", "tau_2"]
+PLANT_OUT = Q + DQ + ["H", "tau_1", "tau_2", "fault"]
 LAWS = {"PiPbc": pi_pbc, "SatPbc": sat_pbc, "SatIntPbc": sat_int_pbc}
 
 
@@ -54,7 +54,7 @@ def test_plant_agrees_with_its_equations_called_directly(open_fmu):
         tau = flexjoint.motor_torque(P, *i_m)
         x, h_next = dopri5_integrate(lambda z: flexjoint.derivatives(P, z, tau), x, 0.01, 1e-10, 1e-12, h_next)
         plant.step(0.01 * k, 0.01)
-        expected = x[:4] + list(flexjoint.velocities(P, x)) + [flexjoint.hamiltonian(P, x), *tau]
+        expected = x[:4] + list(flexjoint.velocities(P, x)) + [flexjoint.hamiltonian(P, x), *tau, 0.0]
         assert plant.get(PLANT_OUT) == pytest.approx(expected, rel=1e-13, abs=1e-15)
 
 
@@ -190,7 +190,7 @@ def test_saturation_holds_under_an_unstable_discretisation(open_fmu):
     plant = open_fmu("FlexJointPlant")
     ctrl = open_fmu("SatPbc", parameters={"observer_method": "euler"})
     rows = closed_loop(plant, ctrl, list(sat_pbc.INPUTS), 400, 0.05)
-    x_cm, u = rows[:, 11 + 4:11 + 6], rows[:, 11:13]
+    x_cm, u = rows[:, 12 + 4:12 + 6], rows[:, 12:14]
     assert np.nanmax(np.abs(x_cm)) > 1e6
     assert np.all(np.abs(u) <= 1.2)
     ctrl.set(["q_l1"], [math.nan])

@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 from fmpy.fmi1 import FMICallException
 
+from conftest import scenario
 from fmus import faults
+from fmus.plant import flexjoint
 from orchestrator.cosim.instance import FmuInstance
 from orchestrator.registry import MODELS
 
@@ -29,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FATAL = 4
 #: The status of a refused doStep: fmi2Discard (pythonfmu 0.7.0 has no fmi2Error for a slave), fmi3Error.
 REFUSED = {2: 2, 3: 3}
+PLANT_OUTPUTS = [s.name for s in flexjoint.OUTPUTS]
 
 
 @pytest.fixture(params=[2, 3], ids=["fmi2", "fmi3"])
@@ -232,6 +235,61 @@ def test_ctrl_c_during_a_run_comes_out_of_the_master_as_keyboard_interrupt(fmu_d
     assert "reraised" in seen, seen  # most land inside an FMU's doStep
 
 
+# -- 2. A non-finite current command switches its motor off, and the plant says so ------------------------------
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_command_gives_zero_torque(bad):
+    P = flexjoint.PlantParameters()
+    assert flexjoint.motor_torque(P, bad, 0.5) == (0.0, 0.5)
+    assert flexjoint.motor_torque(P, -0.5, bad) == (-0.5, 0.0)
+    assert flexjoint.motor_torque(P, bad, bad) == (0.0, 0.0)
+    lifted = flexjoint.PlantParameters(i_max1=math.inf, i_max2=math.inf)  # no limit: still off, not inf
+    assert flexjoint.motor_torque(lifted, bad, bad) == (0.0, 0.0)
+    assert [name for name, _ in flexjoint.non_finite_commands((bad, 0.5))] == ["i_m1"]
+    assert [name for name, _ in flexjoint.non_finite_commands((0.5, bad))] == ["i_m2"]
+    assert flexjoint.non_finite_commands((0.5, -0.5)) == []
+    assert flexjoint.outputs(P, [0.0] * 8, (bad, 0.0))[-1] == 1.0
+    assert flexjoint.outputs(P, [0.0] * 8, (0.1, 0.0))[-1] == 0.0
+    assert flexjoint.outputs(P, [0.0] * 8, (0.1, 0.0), faulted=True)[-1] == 1.0
+
+
+def test_the_plant_fmu_turns_the_motor_off_logs_and_latches_fault(open_fmu, fmi):
+    plant, reference = open_fmu("FlexJointPlant"), open_fmu("FlexJointPlant")
+    assert plant.get(["fault"]) == [0.0]
+    plant.set(["i_m1", "i_m2"], [math.nan, 0.7])
+    reference.set(["i_m1", "i_m2"], [0.0, 0.7])  # motor 1 off
+    assert plant.get(["tau_1", "tau_2", "fault"]) == [0.0, 0.7, 1.0]  # before: tau_1 = i_max = 1.2, full torque
+    plant.step(0.25, 0.01)
+    reference.step(0.25, 0.01)
+    assert plant.get(PLANT_OUTPUTS[:-1]) == reference.get(PLANT_OUTPUTS[:-1])
+    warnings = [m for m in all_messages(plant, reference) if m.startswith("[warning]")]
+    assert any("i_m1 = nan" in m and "t = 0.25" in m and "motor is off" in m for m in warnings), warnings
+    plant.set(["i_m1", "i_m2"], [0.3, -math.inf])
+    assert plant.get(["tau_1", "tau_2", "fault"]) == [0.3, 0.0, 1.0]
+    plant.step(0.26, 0.01)
+    assert any("i_m2 = -inf" in m and "t = 0.26" in m for m in all_messages(plant, reference))
+    plant.set(["i_m2"], [0.0])
+    plant.step(0.27, 0.01)
+    assert plant.get(["fault"]) == [1.0]  # latched from the first faulty step on
+    assert reference.get(["fault"]) == [0.0]
+
+
+def test_the_master_stops_a_run_whose_command_is_nan_as_a_plant_fault(cosim):
+    """PI-PBC gains of +-1e308 overflow to inf - inf = NaN at t = 0: the run is marked at once, motor off."""
+    raw = scenario("PiPbc", h_c=0.01, stop=1.0, params={"K_Pm1": 1e308, "K_Pl1": -1e308})
+    raw["plant"]["parameters"] = {"dq_m1_0": 10.0, "dq_l1_0": 10.0}
+    results = cosim(raw)
+    assert results.diverged and results.diverged_at == 0.0
+    assert results.reason == "plant.i_m1 = nan: motor off"
+    last = results.table.iloc[-1]
+    assert math.isnan(last["controller.i_m1"]) and last["plant.tau_1"] == 0.0 and last["plant.fault"] == 1.0
+
+
+def test_a_valid_run_has_no_fault(cosim):
+    table = cosim(scenario("SatPbc", h_c=0.01, stop=0.5)).table
+    assert (table["plant.fault"] == 0.0).all()
+
+
 # -- 3. Wrong calls are refused and leave the instance usable ----------------------------------------------------
 
 @pytest.mark.parametrize("model", list(MODELS))
@@ -391,6 +449,7 @@ def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
     plant, ctrl, messages = result["plant"], result["ctrl"], result["messages"]
     assert isinstance(plant, dict) and isinstance(ctrl, dict), result  # before: status 4, fmi2Fatal
     assert plant["q_l1"] == "1e+308" and plant["H"] == "inf" and plant["same"]
+    assert plant["fault"] == "0.0"
     assert ctrl["H_c"] == "nan" and ctrl["same"]
     assert any("output H = inf" in m for m in messages), messages
     assert any("[error] outputs at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages

@@ -17,6 +17,10 @@ v_m     motor velocities, M_m^{-1} p_m           rad/s
 tau     motor torques, k_tau * clip(i_m, i_max)  N m
 ======  =======================================  ==========
 
+A current command that is not finite (NaN, +-inf) switches its motor off:
+tau = 0 (:func:`motor_torque`), and the FMU's ``fault`` output is 1 from
+the step that applies it on.
+
 Because M_l depends on q_l2, grad_{q_l2} H holds the velocity term
 -1/2 v_l^T (dM_l/dq_l2) v_l = b sin(q_l2) v_l1 (v_l1 + v_l2).
 """
@@ -36,6 +40,7 @@ OUTPUTS = MEASURED + (
     Signal("H", "J", "Stored energy H(q, p)"),
     Signal("tau_1", "N.m", "Torque applied by motor 1"),
     Signal("tau_2", "N.m", "Torque applied by motor 2"),
+    Signal("fault", "1", "1 from the first step with a non-finite current command (that motor off, tau = 0), else 0"),
 )
 
 
@@ -137,12 +142,34 @@ def hamiltonian(P, x):
     return kinetic + spring
 
 
+def _amplifier(i_m, i_max):
+    """The current the amplifier delivers: ``i_m`` clipped to ``i_max``, none for a non-finite command."""
+    return max(-i_max, min(i_max, i_m)) if math.isfinite(i_m) else 0.0
+
+
 def motor_torque(P, i_m1, i_m2):
-    """Applied torques ``tau_i = k_tau_i clip(i_m_i, -i_max_i, i_max_i)`` [N m]."""
-    return (
-        P.k_tau1 * max(-P.i_max1, min(P.i_max1, i_m1)),
-        P.k_tau2 * max(-P.i_max2, min(P.i_max2, i_m2)),
-    )
+    """Applied torques ``tau_i = k_tau_i clip(i_m_i, -i_max_i, i_max_i)`` [N m].
+
+    A non-finite command (NaN, +-inf) gives ``tau_i = 0``: that motor is off.
+    (Without the check, ``clip(nan)`` would be ``i_max``: full torque.)
+    """
+    return P.k_tau1 * _amplifier(i_m1, P.i_max1), P.k_tau2 * _amplifier(i_m2, P.i_max2)
+
+
+def non_finite_commands(i_m):
+    """The commands of ``i_m = (i_m1, i_m2)`` that are not finite, as ``(name, value)`` pairs.
+
+    Parameters
+    ----------
+    i_m : sequence of float
+        The current commands, in the order of :data:`INPUTS`.
+
+    Returns
+    -------
+    list of tuple
+        ``(name, value)`` for each command whose motor :func:`motor_torque` switches off.
+    """
+    return [(signal.name, value) for signal, value in zip(INPUTS, i_m) if not math.isfinite(value)]
 
 
 def derivatives(P, x, tau):
@@ -169,9 +196,14 @@ def measured(P, x):
     return (*x[0:4], *velocities(P, x))
 
 
-def outputs(P, x, i_m):
-    """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``."""
-    return (*measured(P, x), hamiltonian(P, x), *motor_torque(P, *i_m))
+def outputs(P, x, i_m, faulted=False):
+    """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``.
+
+    ``faulted`` says that an earlier step applied a non-finite command: ``fault`` stays 1 (the FMU
+    latches it); it is also 1 while a command in ``i_m`` is not finite.
+    """
+    fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
+    return (*measured(P, x), hamiltonian(P, x), *motor_torque(P, *i_m), fault)
 
 
 def power_flows(P, x, tau):

@@ -13,8 +13,10 @@ class FlexJointPlant(GlueSlave):
         self.declare_signals(flexjoint.INPUTS, Causality.input)
         self.x = [0.0] * 8
         self.h_next = 1e-3
-        self.state_attributes += ["x", "h_next"]
+        self.faulted = False  # a step applied a non-finite command: output fault = 1 from then on
+        self.state_attributes += ["x", "h_next", "faulted"]
         self.finite_attributes |= {"x", "h_next"}
+        self._off = ()  # the commands that were off in the last step (a warning when one turns off)
         self._P, self._tol = flexjoint.PlantParameters(), Tolerances()
         self.declare_signals(flexjoint.OUTPUTS, Causality.output, getter=lambda k: self.outputs()[k])
 
@@ -23,7 +25,8 @@ class FlexJointPlant(GlueSlave):
 
     def outputs(self):
         i_m = self.commands()
-        return self.output_values((self._revision, *i_m), lambda: flexjoint.outputs(self._P, self.x, i_m))
+        return self.output_values((self._revision, *i_m),
+                                  lambda: flexjoint.outputs(self._P, self.x, i_m, self.faulted))
 
     def configure(self):
         self._P = self.build_parameters(flexjoint.PlantParameters)
@@ -33,10 +36,17 @@ class FlexJointPlant(GlueSlave):
     def derived(self, values):
         self.build_parameters(flexjoint.InitialState, values)
         return {"_P": self.build_parameters(flexjoint.PlantParameters, values),
-                "_tol": self.build_parameters(Tolerances, values)}
+                "_tol": self.build_parameters(Tolerances, values), "_off": ()}
 
     def advance(self, current_time, step_size):
-        tau = flexjoint.motor_torque(self._P, *self.commands())
+        i_m = self.commands()
+        off = flexjoint.non_finite_commands(i_m)
+        for name, value in off:
+            if name not in self._off:
+                self.log(f"t = {current_time!r}: input {name} = {value!r} is not a finite current command:"
+                         f" its motor is off (zero torque); output fault = 1", Status.warning)
+        tau = flexjoint.motor_torque(self._P, *i_m)
         f = lambda x: flexjoint.derivatives(self._P, x, tau)  # noqa: E731
         x, h_next = dopri5_integrate(f, self.x, step_size, self._tol.rtol, self._tol.atol, self.h_next)
-        return {"x": x, "h_next": h_next}, Status.ok
+        values = {"x": x, "h_next": h_next, "faulted": self.faulted or bool(off), "_off": tuple(n for n, _ in off)}
+        return values, Status.warning if off else Status.ok

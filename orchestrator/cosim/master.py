@@ -25,6 +25,11 @@ Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
 for any angle: a plant output whose declared unit is rad) is checked at every recorded row and every sample. It stops
 the run, which is marked diverged at that time; rows up to it are kept.
 
+A plant fault (a plant output ``fault`` that is not 0: the plant was given a
+non-finite command, and switched that motor off) is checked in the same
+places, before divergence, and stops the run the same way, with the reason
+``plant.i_m1 = nan: motor off``.
+
 A KeyboardInterrupt that an FMU caught inside one of its calls (it says so
 in its log, see :data:`fmus.faults.INTERRUPTED`) is raised again here, so
 that Ctrl-C stops a run instead of marking it diverged.
@@ -66,6 +71,7 @@ def run(system, scenario):
     set_ctrl = controller.real_writer([d for _, d in to_ctrl])
     set_plant = plant.real_writer([d for _, d in to_plant])
     angles = [p_out.index(name) for name in plant.names("output", unit="rad")]
+    fault = p_out.index("fault") if "fault" in p_out else None
     limit = scenario.divergence_limit
 
     h_p, N, t0 = scenario.plant.step, scenario.ratio, scenario.start_time
@@ -77,7 +83,10 @@ def run(system, scenario):
     history = collections.deque()
     diverged_at, reason = None, ""
 
-    def check(y):
+    def check(y, applied):
+        if fault is not None and y[fault] != 0.0:
+            off = [f"plant.{d} = {v}" for (_, d), v in zip(to_plant, applied) if not math.isfinite(v)]
+            return f"{', '.join(off)}: motor off" if off else f"plant.fault = {y[fault]:g}"
         for i, v in enumerate(y):
             if not math.isfinite(v):
                 return f"plant.{p_out[i]} = {v}"
@@ -119,7 +128,7 @@ def run(system, scenario):
                 if (j + step) % M == 0:
                     rows[n_rows] = [t, *y, *c]
                     n_rows += 1
-                reason = check(y)
+                reason = check(y, applied)
                 if reason:
                     diverged_at = t
                     break

@@ -81,7 +81,7 @@ def read(csv_path):
     """Read a CSV written by :func:`write` back into a :class:`Results`."""
     csv_path = Path(csv_path)
     meta = json.loads(csv_path.with_suffix(".json").read_text())
-    table = pd.read_csv(csv_path)
+    table = pd.read_csv(csv_path, dtype=float)  # every column is float; one of whole numbers (plant.fault) too
     info = {k: v for k, v in meta.items()
             if k not in ("name", "status", "diverged", "diverged_at", "reason", "wall_time", "rows")}
     return Results(meta["name"], table, meta["diverged"], meta["diverged_at"], meta["reason"],
