@@ -5,9 +5,12 @@ from pathlib import Path
 
 import pytest
 
+from fmus.plant import flexjoint
 from orchestrator import cli
+from orchestrator.registry import MODELS
 
 C1 = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper_c1.toml")
+COLUMNS = 1 + len(flexjoint.OUTPUTS) + len(MODELS["SatPbc"].output_signals)  # of paper_c1's results table
 RUN, ANALYZE, EXPORT = "run", "analyze", "export"
 ALL = (RUN, ANALYZE, EXPORT)
 CORRUPT_MEMBER = "resources/pythonfmu/enums.py"
@@ -24,9 +27,11 @@ CASES = [
     ("stop before start", ["--set", "start_time=2", "--set", "stop_time=1"],
      "stop_time: must be > 2.0 s, the start_time (stop_time is the end time, not a duration), got 1.0 s", ALL),
     ("results too large", ["--set", "stop_time=1e9"],
-     "stop_time: the results would take 1000000000001 rows x 19 columns x 8 bytes = 138.2 TiB, more than "
-     "master.max_result_bytes = 4 GiB", (RUN,)),
-    ("fatal initial outputs", ["--set", "plant.parameters.q_l1_0=1e308"], "plant: fmi2GetReal of q_l1", (RUN,)),
+     f"stop_time: the results would take 1000000000001 rows x {COLUMNS} columns x 8 bytes = "
+     f"{1000000000001 * COLUMNS * 8 / 2**40:.4g} TiB, more than master.max_result_bytes = 4 GiB", (RUN,)),
+    ("initial state beyond the divergence limit", ["--set", "plant.parameters.q_l1_0=1e308"],
+     "plant.parameters.q_l1_0: FlexJointPlant (plant): q_l1_0 = 1e+308 rad is beyond master.divergence_limit = "
+     "100 rad: the run would start diverged", ALL),
     ("CRC-corrupt FMU", ["--set", 'plant.fmu="{corrupt}"'], "Corrupt.fmu cannot be unpacked: Bad CRC-32",
      (RUN, EXPORT)),
     ("FMU without resources", ["--set", 'plant.fmu="{no_resources}"'],

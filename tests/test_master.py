@@ -11,7 +11,9 @@ import pytest
 from conftest import scenario
 from fmus.controller import pi_pbc, sat_pbc
 from fmus.plant.flexjoint import PlantParameters
+from fmus.plant import flexjoint
 from orchestrator.cosim import results
+from orchestrator.registry import MODELS
 from orchestrator.analysis.reference import simulate
 
 Q = ["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]
@@ -104,11 +106,16 @@ def test_a_run_goes_from_start_time_to_stop_time(cosim):
     assert np.allclose(shifted[Q].to_numpy(), plain[Q].to_numpy(), rtol=0, atol=1e-12)
 
 
+# time, the plant's outputs and SatPbc's outputs: the columns of a run's table
+COLUMNS = 1 + len(flexjoint.OUTPUTS) + len(MODELS["SatPbc"].output_signals)
+
+
 @pytest.mark.parametrize("raw, message", [
-    (scenario(stop=1e9), "1000000000001 rows x 19 columns x 8 bytes = 138.2 TiB, more than "
-                         "master.max_result_bytes = 4 GiB"),
-    (scenario(stop=1.0, max_result_bytes=1000), "1001 rows x 19 columns x 8 bytes = 148.6 KiB, more than "
-                                                "master.max_result_bytes = 1000 B"),
+    (scenario(stop=1e9), f"1000000000001 rows x {COLUMNS} columns x 8 bytes = "
+                         f"{1000000000001 * COLUMNS * 8 / 2**40:.4g} TiB, more than master.max_result_bytes = 4 GiB"),
+    (scenario(stop=1.0, max_result_bytes=1000), f"1001 rows x {COLUMNS} columns x 8 bytes = "
+                                                f"{1001 * COLUMNS * 8 / 2**10:.4g} KiB, more than "
+                                                f"master.max_result_bytes = 1000 B"),
 ])
 def test_a_run_whose_results_exceed_the_limit_is_refused_before_it_starts(cosim, raw, message):
     from orchestrator.cosim.scenario import ScenarioError

@@ -30,6 +30,15 @@ The table is allocated up front, so a run whose table would exceed
 ``master.max_result_bytes`` is refused before it starts: a fixed-step run's
 size is known, and refusing at once beats running for hours into an
 out-of-memory error.
+
+A plant fault (a plant output ``fault`` that is not 0: the plant was given a
+non-finite command, and switched that motor off) is checked in the same
+places, before divergence, and stops the run the same way, with the reason
+``plant.i_m1 = nan: motor off``.
+
+A KeyboardInterrupt that an FMU caught inside one of its calls (it says so
+in its log, see :data:`fmus.faults.INTERRUPTED`) is raised again here, so
+that Ctrl-C stops a run instead of marking it diverged.
 """
 import collections
 import math
@@ -37,6 +46,8 @@ import time as clock
 
 import numpy as np
 import pandas as pd
+
+from fmus import faults
 
 from .instance import FmuError, unit_of
 from .results import Results
@@ -96,6 +107,7 @@ def run(system, scenario, stop=None):
     set_ctrl = controller.real_writer([d for _, d in to_ctrl])
     set_plant = plant.real_writer([d for _, d in to_plant])
     angles = [p_out.index(name) for name in plant.names("output", unit="rad")]
+    fault = p_out.index("fault") if "fault" in p_out else None
     limit = scenario.divergence_limit
 
     h_p, N, t0 = scenario.plant.step, scenario.ratio, scenario.start_time
@@ -109,7 +121,10 @@ def run(system, scenario, stop=None):
     history = collections.deque()
     diverged_at, reason = None, ""
 
-    def check(y):
+    def check(y, applied):
+        if fault is not None and y[fault] != 0.0:
+            off = [f"plant.{d} = {v}" for (_, d), v in zip(to_plant, applied) if not math.isfinite(v)]
+            return f"{', '.join(off)}: motor off" if off else f"plant.fault = {y[fault]:g}"
         for i, v in enumerate(y):
             if not math.isfinite(v):
                 return f"plant.{p_out[i]} = {v}"
@@ -153,7 +168,7 @@ def run(system, scenario, stop=None):
                 if (j + step) % M == 0:
                     rows[n_rows] = [t, *y, *c]
                     n_rows += 1
-                reason = check(y)
+                reason = check(y, applied)
                 if reason:
                     diverged_at = t
                     break
@@ -164,6 +179,8 @@ def run(system, scenario, stop=None):
             controller.step(t_k, n * h_p)
             j += n
     except FmuError as error:
+        if _interrupted(plant, controller):
+            raise KeyboardInterrupt(str(error)) from None
         diverged_at = t0 + j * h_p
         reason = str(error)
     wall = clock.perf_counter() - started
@@ -177,3 +194,12 @@ def run(system, scenario, stop=None):
                 plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time,
                 units=units)
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+
+
+def _interrupted(*instances):
+    """True if an FMU's last log message says that a KeyboardInterrupt cut one of its calls short.
+
+    pythonfmu may deliver a message to the logger of another instance than its own, so every
+    instance's last message is read.
+    """
+    return any(faults.INTERRUPTED in m for inst in instances for m in inst.messages[-1:])

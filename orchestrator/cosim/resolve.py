@@ -146,6 +146,12 @@ def _resolve_component(scenario, role, problems):
             named = [n for n in error.names if n in given] or list(error.names[:1]) or ["?"]
             reason = str(error).removeprefix(f"{cls.__name__}: ")
             problems.append(f"{where}.{named[0]}: {model.name} ({role}): {reason}")
+    for name, value in values.items():  # a run that would start diverged is not a run
+        cls, field = fields[name]
+        if name.endswith("_0") and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
+            problems.append(f"{where}.{name}: {model.name} ({role}): {name} = {value!r} rad is beyond "
+                            f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would start "
+                            f"diverged")
     return ResolvedComponent(role, model, values, groups)
 
 
