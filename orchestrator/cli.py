@@ -49,7 +49,7 @@ def _run(args):
 def _sweep(args):
     from .experiments.sweeps import sweep
 
-    summary = sweep(_resolved(args).scenario, args.out, args.fmus, args.jobs)
+    summary = sweep(_resolved(args).scenario, args.out, args.fmus, args.jobs, replace=args.replace)
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
 
 
@@ -124,6 +124,8 @@ def make_parser():
     p = command("sweep", _sweep, "run a scenario's [sweep]: one CSV per run, summary.csv, figures",
                 scenario=True, out="out")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
+    p.add_argument("--replace", action="store_true",
+                   help="replace the runs of another sweep in --out instead of refusing")
     p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
     p.add_argument("--json", action="store_true", help="print JSON")
     p = command("export", _export, "export the system as an OSP folder (libcosim) or an SSP 1.0 archive",

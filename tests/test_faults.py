@@ -6,6 +6,7 @@ exit 128 + signal with "interrupted", no file at a final name that could be
 taken for a result, workers gone within 5 s, and a rerun that completes the
 sweep with exactly the summary of a clean one.
 """
+import json
 import os
 import signal
 import subprocess
@@ -134,3 +135,67 @@ def test_a_killed_sweep_takes_its_workers_with_it(tmp_path, fmu_dir, study):
     process.kill()
     process.communicate(timeout=20)
     assert group_gone(process.pid, 5), "orphaned workers"
+
+
+# Resume trusts only what it can check: run in-process, on the tiny sweep of tests/test_sweep.py's kind.
+def _tiny_sweep(tmp_path, **sets):
+    from conftest import scenario
+    from orchestrator.cosim.scenario import validate
+
+    raw = scenario(stop=0.2, **sets)
+    raw["sweep"] = {"controller.step": [0.001, 0.004]}
+    return validate(raw, str(tmp_path / "tiny.toml"))
+
+
+def test_a_truncated_or_foreign_csv_is_not_taken_as_finished(tmp_path, fmu_dir):
+    from orchestrator.experiments import sweeps
+
+    study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
+    clean = sweeps.sweep(study, out, fmu_dir, log=log.append)
+    text = (out / "t-000.csv").read_text()
+    (out / "t-000.csv").write_text(text[: len(text) // 2])  # cut short outside flexcosim
+    (out / "t-001.csv").write_text(text)  # another run's table under this run's name
+    again = sweeps.sweep(study, out, fmu_dir, log=log.append)
+    assert log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    pd.testing.assert_frame_equal(again, clean)
+
+
+def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, capsys):
+    from orchestrator.errors import FlexcosimError
+    from orchestrator.experiments import sweeps
+
+    out = tmp_path / "out"
+    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, log=lambda line: None)
+    before = sorted(p.name for p in out.iterdir())
+    other = _tiny_sweep(tmp_path, delay_steps=1)
+    with pytest.raises(FlexcosimError, match=r"holds the runs of sweep 't' made with other settings \(they differ "
+                                             r"in master.delay_steps\); run into a new folder with --out NEW_DIR, "
+                                             r"or replace this one with --replace"):
+        sweeps.sweep(other, out, fmu_dir, log=lambda line: None)
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
+    log = []
+    summary = sweeps.sweep(other, out, fmu_dir, log=log.append, replace=True)
+    # its two runs (CSV, JSON), summary.csv and t_metrics.png; sweep.json is rewritten
+    assert log[0] == f"t: replaced 6 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    assert len(summary) == 2
+    assert {json.loads(p.read_text())["delay_steps"] for p in out.glob("t-*.json")} == {1}
+
+
+def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu_dir):
+    import tempfile
+
+    from orchestrator.cosim.instance import remove_dead_unpacked
+    from orchestrator.experiments import sweeps
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)  # a process that has exited
+    out = tmp_path / "out"
+    out.mkdir()
+    stale_part = out / f".t-000.csv.{pid}-0a1b2c3d.part"
+    stale_part.write_text("half a table")
+    live_part = out / f".t-001.csv.{os.getpid()}-0a1b2c3d.part"  # another writer, still at work
+    live_part.write_text("being written")
+    unpacked = Path(tempfile.mkdtemp(prefix=f"flexcosim-fmu-{pid}-SatPbc-"))
+    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, log=lambda line: None)
+    assert not stale_part.exists() and live_part.exists()
+    assert not unpacked.exists() and remove_dead_unpacked() == []

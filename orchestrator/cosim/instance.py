@@ -1,5 +1,6 @@
 """One FMU instance driven through fmpy at the FMU2Slave level, by variable name."""
 import difflib
+import os
 import shutil
 import tempfile
 import zipfile
@@ -10,6 +11,7 @@ from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 from fmpy.simulation import instantiate_fmu
 
 from ..errors import FlexcosimError
+from .results import pid_alive
 
 
 class FmuError(FlexcosimError):
@@ -48,9 +50,29 @@ def _check_pythonfmu_files(path, description):
                        f"rebuild it")
 
 
+_UNPACKED = "flexcosim-fmu-"  # + "<pid>-<model>-<random>": the folders that FmuInstance unpacks into
+
+
+def remove_dead_unpacked():
+    """Remove the unpacked FMU folders of flexcosim processes that were killed before they could.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The folders removed.
+    """
+    removed = []
+    for folder in Path(tempfile.gettempdir()).glob(f"{_UNPACKED}*"):
+        pid = folder.name[len(_UNPACKED):].partition("-")[0]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
+
+
 def _extract(path):
     """Unpack an FMU into a new temporary folder, removed again if unpacking fails."""
-    folder = tempfile.mkdtemp(prefix=f"flexcosim-{Path(path).stem}-")
+    folder = tempfile.mkdtemp(prefix=f"{_UNPACKED}{os.getpid()}-{Path(path).stem}-")
     try:
         return extract(str(path), folder)
     except Exception as error:  # zipfile.BadZipFile (a bad CRC), zlib.error, OSError, fmpy's bare Exceptions

@@ -10,6 +10,7 @@ lag), and the other controller outputs (states, H_c) are those read at the
 latest controller sample t_k <= t.
 """
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -53,11 +54,55 @@ def ensure_folder(folder):
     return folder
 
 
+def pid_alive(pid):
+    """True if a process ``pid`` exists (on this machine).
+
+    Parameters
+    ----------
+    pid : int
+
+    Returns
+    -------
+    bool
+    """
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, as another user's
+        return True
+    return True
+
+
+def remove_leftovers(folder):
+    """Remove the ``.part`` files that killed flexcosim processes left in ``folder``.
+
+    A temporary file of :func:`_atomic_write` carries the id of the process
+    that writes it; one whose process is gone can never be completed.
+
+    Parameters
+    ----------
+    folder : path-like
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files removed.
+    """
+    removed = []
+    for part in Path(folder).glob(".*.part"):
+        pid = part.name.rsplit(".", 2)[-2].partition("-")[0]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            part.unlink(missing_ok=True)
+            removed.append(part)
+    return removed
+
+
 def _atomic_write(path, write, mode="w"):
     """Write ``path`` through ``write(handle)`` into a temporary file beside it, then rename it into place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.part"
+    tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.part"
     # created 0666 less the umask, as open() creates the figures (mkstemp would make it 0600)
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
@@ -97,28 +142,134 @@ def strict_json(value, path="", non_finite=None):
     return value
 
 
-def write(results, folder):
-    """Write ``<name>.csv`` (the table, full precision) and ``<name>.json`` (status), atomically.
+class _HashingWriter:
+    """A text handle that also hashes what goes through it, so a CSV's digest costs no second pass."""
 
-    The JSON is written last, so its presence marks a complete run. It is strict JSON: see the module notes.
+    def __init__(self, handle):
+        self.handle, self.digest, self.size = handle, hashlib.sha256(), 0
+
+    def write(self, text):
+        data = text.encode()
+        self.digest.update(data)
+        self.size += len(data)
+        return self.handle.write(text)
+
+
+def file_digest(path):
+    """The SHA-256 of a file's bytes, as hex.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    str
+    """
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write(results, folder):
+    """Write ``<name>.csv`` (the table, full precision) and then ``<name>.json`` (status), atomically.
+
+    The JSON records the CSV's row count, size and SHA-256 (``csv``), so that
+    a CSV cut short or replaced is never taken for this run's (:func:`read`
+    with ``verify``). It is strict JSON: see the module notes.
+
+    Parameters
+    ----------
+    results : Results
+    folder : path-like
+
+    Returns
+    -------
+    pathlib.Path
+        The CSV file.
+
+    Raises
+    ------
+    FlexcosimError
+        The folder cannot be written.
     """
     folder = Path(folder)
     csv = folder / f"{results.name}.csv"
+
+    def write_csv(handle):
+        hashing = _HashingWriter(handle)
+        results.table.to_csv(hashing, index=False, float_format="%.17g")
+        results.info["csv"] = dict(rows=len(results.table), bytes=hashing.size, sha256=hashing.digest.hexdigest())
+
     try:
-        _atomic_write(csv, lambda h: results.table.to_csv(h, index=False, float_format="%.17g"))
-        non_finite = {}
-        meta = strict_json(results.meta(), non_finite=non_finite)
-        meta["non_finite"] = non_finite
-        _atomic_write(folder / f"{results.name}.json", lambda h: json.dump(meta, h, indent=2, allow_nan=False))
+        _atomic_write(csv, write_csv)
     except OSError as error:
         raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
+    write_meta(results, folder)
     return csv
 
 
-def read(csv_path):
-    """Read a CSV written by :func:`write` back into a :class:`Results`."""
+def write_meta(results, folder):
+    """(Re)write ``<name>.json`` alone, e.g. with metrics computed after :func:`write`.
+
+    Parameters
+    ----------
+    results : Results
+        Written before by :func:`write` (its ``info["csv"]`` describes the CSV).
+    folder : path-like
+
+    Returns
+    -------
+    pathlib.Path
+        The JSON file.
+
+    Raises
+    ------
+    FlexcosimError
+        The folder cannot be written.
+    """
+    path = Path(folder) / f"{results.name}.json"
+    non_finite = {}
+    meta = strict_json(results.meta(), non_finite=non_finite)
+    meta["non_finite"] = non_finite
+    try:
+        _atomic_write(path, lambda h: json.dump(meta, h, indent=2, allow_nan=False))
+    except OSError as error:
+        raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
+    return path
+
+
+def read(csv_path, verify=False):
+    """Read a CSV written by :func:`write` back into a :class:`Results`.
+
+    Parameters
+    ----------
+    csv_path : path-like
+        ``<name>.csv``; ``<name>.json`` must be beside it.
+    verify : bool
+        Check first that the CSV is the one the JSON describes (size and SHA-256).
+
+    Returns
+    -------
+    Results
+
+    Raises
+    ------
+    OSError
+        A file is missing or unreadable.
+    ValueError
+        The JSON is not valid, or (``verify``) the CSV is not the one it describes.
+    KeyError
+        The JSON lacks a key that :func:`write` writes.
+    """
     csv_path = Path(csv_path)
     meta = json.loads(csv_path.with_suffix(".json").read_text())
+    if verify:
+        recorded = meta["csv"]
+        if csv_path.stat().st_size != recorded["bytes"] or file_digest(csv_path) != recorded["sha256"]:
+            raise ValueError(f"{csv_path} is not the CSV that {csv_path.with_suffix('.json').name} describes")
     table = pd.read_csv(csv_path, dtype=float)  # every column is float; one of whole numbers (plant.fault) too
     table.attrs["units"] = meta.get("units", {})
     info = {k: v for k, v in meta.items()

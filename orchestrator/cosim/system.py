@@ -3,7 +3,7 @@ import contextlib
 import dataclasses
 
 from ..fmu.build import build_all
-from .instance import FmuError, FmuInstance
+from .instance import FmuError, FmuInstance, remove_dead_unpacked
 from .resolve import ROLES
 from .scenario import ScenarioError
 
@@ -139,6 +139,7 @@ def open_system(resolved, fmu_dir="build/fmus"):
     Connections default to outputs-to-inputs by name; every input must be fed exactly once.
     """
     scenario = resolved.scenario
+    remove_dead_unpacked()  # what killed runs could not clean up
     paths = fmu_files(scenario, fmu_dir)
     instances = {}
     try:

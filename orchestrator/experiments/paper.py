@@ -107,7 +107,7 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
                                  spectral_radius=f"{a['spectral_radius']:.6f}",
                                  max_stable_step=a["max_stable_step"],
                                  decoupled=", ".join(a["decoupled_states"])))
-    summary = sweeps.sweep(step_study, out / STUDY, fmu_dir, jobs, log)
+    summary = sweeps.sweep(step_study, out / STUDY, fmu_dir, jobs, log, replace=True)  # the study of these scenarios
     compared = study.compare(step_study, summary)
     bounds = study.limits(compared)
     probes = []

@@ -103,6 +103,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     """
     scenario = resolved.scenario
     out_dir = results.ensure_folder(out_dir)
+    results.remove_leftovers(out_dir)
     with interrupts.deferred() as stop:
         with open_system(resolved, fmu_dir) as system:
             res = master.run(system, scenario, stop)
@@ -116,7 +117,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
         failures["metrics"] = error
         res.info["metrics"] = {}
     res.info["postprocess_failures"] = sorted(failures)
-    results.write(res, out_dir)
+    results.write_meta(res, out_dir)
     figure_jobs = {f"{res.name}_positions.png": lambda path: plots.positions(res, path, q_ref),
                    f"{res.name}_control.png": lambda path: plots.control(res, path, resolved.saturation_bounds)}
     for file_name, draw in figure_jobs.items() if figures else ():

@@ -10,6 +10,7 @@ chains the three with a local process pool and a progress bar.
 import concurrent.futures
 import ctypes
 import dataclasses
+import hashlib
 import json
 import multiprocessing
 import signal
@@ -22,7 +23,8 @@ from . import metrics, plots
 from .runs import fmu_digests, run, spec_hash
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, ensure_folder, read
+from ..cosim.results import _atomic_write, ensure_folder, read, remove_leftovers
+from ..errors import FlexcosimError
 from ..cosim.scenario import expand, validate
 from ..cosim.system import fmu_files
 
@@ -128,7 +130,7 @@ def _finished(resolved, out_dir, key):
     try:
         if json.loads(meta.read_text()).get("spec_hash") != key:
             return None
-        res = read(meta.with_suffix(".csv"))
+        res = read(meta.with_suffix(".csv"), verify=True)  # a CSV cut short or replaced is not finished
     except (OSError, ValueError, KeyError):
         return None
     return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller.model)
@@ -237,7 +239,73 @@ def summarize(scenario, plan_result, results):
     return summary
 
 
-def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=None):
+MANIFEST = "sweep.json"
+
+
+def _differences(old, new, prefix=""):
+    """The dotted keys whose values differ between two raw scenarios."""
+    keys = []
+    for key in sorted(set(old) | set(new), key=str):
+        dotted = f"{prefix}{key}"
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            keys += _differences(a, b, f"{dotted}.")
+        elif a != b:
+            keys.append(dotted)
+    return keys
+
+
+def claim_folder(scenario, out_dir, replace=False, log=print):
+    """Make ``out_dir`` the folder of this sweep: check what it was made from, and record it.
+
+    ``sweep.json`` records the raw scenario (``--set`` values included) that
+    a sweep folder holds the runs of. A rerun with other settings would mix
+    two sweeps beside one ``summary.csv``, so it is refused, unless
+    ``replace`` removes the other sweep's files first.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The swept scenario.
+    out_dir : path-like
+        The sweep's folder (created if missing).
+    replace : bool
+        Remove the files of another sweep found there (its runs, summary and figure) instead of refusing.
+    log : callable
+        Told when files are replaced.
+
+    Raises
+    ------
+    FlexcosimError
+        The folder holds another sweep, and ``replace`` is False; the message says how to go on.
+    """
+    out_dir = ensure_folder(out_dir)
+    manifest = Path(out_dir) / MANIFEST
+    identity = hashlib.sha256(json.dumps(scenario.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    try:
+        old = json.loads(manifest.read_text())
+    except FileNotFoundError:
+        old = None
+    except (OSError, ValueError):
+        old = {"name": "?", "identity": "unreadable", "raw": {}}
+    if old is not None and old.get("identity") != identity:
+        changed = _differences(old.get("raw", {}), scenario.raw) or ["(unreadable sweep.json)"]
+        if not replace:
+            raise FlexcosimError(f"{out_dir} holds the runs of sweep {old.get('name')!r} made with other settings "
+                                 f"(they differ in {', '.join(changed)}); run into a new folder with --out NEW_DIR, "
+                                 f"or replace this one with --replace")
+        name = old.get("name", "")
+        stale = [p for p in Path(out_dir).iterdir() if p.name == "summary.csv" or (
+            name and p.name.startswith(f"{name}-") or p.name == f"{name}_metrics.png")]
+        for path in stale:
+            path.unlink()
+        log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
+    if old is None or old.get("identity") != identity:
+        record = dict(name=scenario.name, identity=identity, source=scenario.source, raw=scenario.raw)
+        _atomic_write(manifest, lambda h: json.dump(record, h, indent=2, default=str))
+
+
+def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=None, replace=False):
     """Run every point of a scenario's sweep, skipping finished ones; write ``summary.csv``.
 
     Parameters
@@ -254,6 +322,8 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
         Called with one line: how many runs, how many finished, how many to run.
     executor : concurrent.futures.Executor, optional
         Run on this executor (not shut down) instead of a spawned process pool of ``jobs`` workers.
+    replace : bool
+        Replace the runs of another sweep found in ``out_dir`` (see :func:`claim_folder`).
 
     Returns
     -------
@@ -267,8 +337,9 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
     """
     from tqdm import tqdm
 
+    claim_folder(scenario, out_dir, replace, log)
+    remove_leftovers(out_dir)
     planned = plan(scenario, out_dir, fmu_dir)
-    ensure_folder(planned.out_dir)
     points = [validate(s.raw, s.source) for s in planned.specs]
     for point in {(p.plant.fmu, p.controller.fmu, p.fmi_version): p for p in points}.values():
         fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start
