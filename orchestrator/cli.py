@@ -1,6 +1,7 @@
 """The ``flexcosim`` command line: thin argparse handlers over the library."""
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -38,7 +39,12 @@ def _list(args):
 def _run(args):
     from .experiments.runs import run
 
-    res, m = run(_resolved(args), args.out, args.fmus)
+    resolved = _resolved(args)
+    if resolved.scenario.sweep:
+        keys = ", ".join(k for k, _ in resolved.scenario.sweep)
+        print(f"flexcosim run: note: {args.scenario} has a [sweep] table ({keys}); this runs its base scenario "
+              f"only (flexcosim sweep runs the sweep)", file=sys.stderr)
+    res, m = run(resolved, args.out, args.fmus)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
           f"{Path(args.out) / (res.name + '.csv')}")
     for key, value in m.items():
@@ -152,6 +158,9 @@ def main(argv=None):
     except FlexcosimError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left (`flexcosim list | head`): nothing more to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt as interrupt:
         print(f"flexcosim {args.command}: interrupted", file=sys.stderr)
         return 128 + getattr(interrupt, "signum", 2)

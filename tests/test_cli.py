@@ -148,3 +148,14 @@ def test_paper_reproduces_the_experiments_and_the_agreement(tmp_path, fmu_dir):
     assert (out / "step_study" / "summary.csv").is_file()
     comparison = pd.read_csv(out / "step_study_comparison.csv")
     assert set(comparison["converging"]) == {True, False}  # the grid has runs on both sides of a limit
+
+
+def test_run_of_a_sweep_scenario_says_it_runs_the_base_only(tmp_path, fmu_dir, capsys):
+    from orchestrator import cli
+
+    code = cli.main(["run", str(ROOT / "scenarios" / "step_study.toml"), "--out", str(tmp_path), "--fmus", str(fmu_dir),
+                     "--set", "stop_time=0.1"])
+    err = capsys.readouterr().err
+    assert code == 0 and "has a [sweep] table (controller.fmu, controller.parameters.observer_method, " \
+                         "controller.step); this runs its base scenario only" in err
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["step_study.csv"]

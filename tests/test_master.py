@@ -190,3 +190,19 @@ def test_bad_connections_are_named(cosim, connections, message):
     raw = dict(scenario(stop=0.1), connections=connections)
     with pytest.raises(ScenarioError, match=message.replace(".", "\\.").replace("(", "\\(")):
         cosim(raw)
+
+
+def test_a_runaway_controller_ends_the_run_naming_the_variable_and_the_time(cosim):
+    """Euler observer at 50 ms: x_cm explodes (it reached 7.7e286 and then NaN before this check existed)."""
+    from fmus.controller.sat_pbc import Parameters
+    from orchestrator.experiments import metrics
+
+    raw = scenario(h_c=0.05, stop=40.0, params={"observer_method": "euler"})
+    res = cosim(raw)
+    assert res.diverged and res.reason.startswith("|controller.x_cm") and res.reason.endswith(" rad > master.state_limit = 100 rad")
+    assert res.table.time.iloc[-1] == res.diverged_at < 40.0
+    states = res.table[["controller.x_cm1", "controller.x_cm2"]].to_numpy()
+    assert np.abs(states[:-1]).max() <= 100.0 < np.abs(states[-1]).max()  # stopped at the first sample beyond
+    assert metrics.compute(res, [-1.0, 1.0])["converging"] is False
+    P = Parameters()
+    assert 0.05 > 2.0 / (P.R_cm1 * (P.alpha_m1 * P.beta_m1 + P.K_c1))  # beyond x_cm's Euler limit: predicted unstable

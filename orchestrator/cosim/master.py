@@ -23,8 +23,11 @@ first sample the master sets the controller inputs from the plant's initial
 outputs, and the plant inputs from the controller's resulting outputs.
 
 Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
-for any angle: a plant output whose declared unit is rad) is checked at every recorded row and every sample. It stops
-the run, which is marked diverged at that time; rows up to it are kept.
+for any angle: a plant output whose declared unit is rad) is checked at
+every plant step, and a runaway controller (a non-finite output, or a state
+in rad beyond ``state_limit``) at every sample. Either stops the run,
+which is marked diverged at that time, naming the variable; the rows up to
+it are kept.
 
 The table is allocated up front, so a run whose table would exceed
 ``master.max_result_bytes`` is refused before it starts: a fixed-step run's
@@ -107,6 +110,7 @@ def run(system, scenario, stop=None):
     set_ctrl = controller.real_writer([d for _, d in to_ctrl])
     set_plant = plant.real_writer([d for _, d in to_plant])
     angles = [p_out.index(name) for name in plant.names("output", unit="rad")]
+    c_angles = [c_out.index(name) for name in controller.names("output", unit="rad")]  # x_cl, x_cm
     fault = p_out.index("fault") if "fault" in p_out else None
     limit = scenario.divergence_limit
 
@@ -131,6 +135,15 @@ def run(system, scenario, stop=None):
         for i in angles:
             if abs(y[i]) > limit:
                 return f"|plant.{p_out[i]}| = {abs(y[i]):.6g} rad > {limit:g} rad"
+        return ""
+
+    def check_controller(c):  # at each sample: a controller whose states blow up is not a result
+        for i, v in enumerate(c):
+            if not math.isfinite(v):
+                return f"controller.{c_out[i]} = {v}"
+        for i in c_angles:
+            if abs(c[i]) > scenario.state_limit:
+                return f"|controller.{c_out[i]}| = {abs(c[i]):.6g} rad > master.state_limit = {scenario.state_limit:g} rad"
         return ""
 
     y = read_plant()
@@ -168,7 +181,7 @@ def run(system, scenario, stop=None):
                 if (j + step) % M == 0:
                     rows[n_rows] = [t, *y, *c]
                     n_rows += 1
-                reason = check(y, applied)
+                reason = check(y, applied) or (not step and check_controller(c))
                 if reason:
                     diverged_at = t
                     break

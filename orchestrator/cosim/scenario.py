@@ -22,6 +22,7 @@ Schema (every key is checked; unknown keys are errors)::
     algorithm = "gauss-seidel"     # or "jacobi"
     delay_steps = 0                # integer >= 0, in controller samples
     divergence_limit = 100.0       # |q| beyond this [rad] stops the run as diverged
+    state_limit = 100.0            # a controller state (in rad) beyond this stops the run as a runaway
     max_result_bytes = 4294967296  # a run whose table (rows x columns x 8 bytes) would exceed this
                                    # is refused before it starts (default 4 GiB)
 
@@ -90,6 +91,7 @@ class Scenario:
     algorithm: str = "gauss-seidel"
     delay_steps: int = 0
     divergence_limit: float = 100.0
+    state_limit: float = 100.0
     max_result_bytes: float = MAX_RESULT_BYTES
     start_time: float = 0.0
     output_interval: float | None = None
@@ -242,7 +244,7 @@ def validate(raw, source="<scenario>"):
     plant = _component(check, raw.get("plant", {}), "plant")
     controller = _component(check, raw.get("controller", {}), "controller")
     master = check.table(raw.get("master", {}), "master",
-                         ("algorithm", "delay_steps", "divergence_limit", "max_result_bytes"))
+                         ("algorithm", "delay_steps", "divergence_limit", "state_limit", "max_result_bytes"))
     algorithm = check.string(master, "algorithm", "master.algorithm", default="gauss-seidel")
     if algorithm not in ALGORITHMS:
         check.problem("master.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
@@ -251,6 +253,7 @@ def validate(raw, source="<scenario>"):
         check.problem("master.delay_steps", f"must be an integer >= 0, got {delay!r}")
         delay = 0
     limit = check.number(master, "divergence_limit", "master.divergence_limit", positive=True, default=100.0)
+    state_limit = check.number(master, "state_limit", "master.state_limit", positive=True, default=100.0)
     max_bytes = check.number(master, "max_result_bytes", "master.max_result_bytes", positive=True,
                              default=MAX_RESULT_BYTES)
     output_interval = check.number(raw, "output_interval", "output_interval", positive=True)
@@ -276,7 +279,8 @@ def validate(raw, source="<scenario>"):
     if check.problems:
         raise ScenarioError(check.problems)
     return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
-                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit, max_result_bytes=max_bytes,
+                    algorithm=algorithm, delay_steps=delay, divergence_limit=limit, state_limit=state_limit,
+                    max_result_bytes=max_bytes,
                     output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
                     connections=connections, sweep=sweep, source=str(source), raw=raw)
 
