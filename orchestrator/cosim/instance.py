@@ -23,7 +23,24 @@ _FATAL = 4  # fmi2Fatal and fmi3Fatal: no further call is allowed on any instanc
 
 
 def read_description(path):
-    """The model description of an FMU file, with a clear error for a bad path or file."""
+    """The model description of an FMU file, with a clear error for a bad path or file.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.fmu`` file.
+
+    Returns
+    -------
+    fmpy.model_description.ModelDescription
+        The parsed ``modelDescription.xml`` (not validated against the schema).
+
+    Raises
+    ------
+    FmuError
+        ``path`` is not a file, or it is not a readable FMU (not a zip archive,
+        no or malformed ``modelDescription.xml``).
+    """
     path = Path(path)
     if not path.is_file():
         raise FmuError(f"FMU file not found: {path}")
@@ -81,12 +98,39 @@ def _extract(path):
 
 
 def unit_of(variable):
-    """The unit an FMU declares for a model variable (its own, or its declared type's), '' if none."""
+    """The unit an FMU declares for a model variable (its own, or its declared type's), '' if none.
+
+    Parameters
+    ----------
+    variable : fmpy.model_description.ModelVariable
+        A variable of a model description.
+
+    Returns
+    -------
+    str
+        The variable's own unit, else its declared type's unit, else ``''``.
+    """
     return variable.unit or (variable.declaredType.unit if variable.declaredType else None) or ""
 
 
 def unknown_name(name, known, what):
-    """An FmuError for an unknown variable name, listing the close matches."""
+    """An FmuError for an unknown variable name, listing the close matches.
+
+    Parameters
+    ----------
+    name : str
+        The variable name that was not found.
+    known : list of str
+        The names that exist, searched for up to three close matches.
+    what : str
+        What was searched, e.g. ``"plant (FlexJointPlant.fmu)"``; it starts the message.
+
+    Returns
+    -------
+    FmuError
+        The error, to be raised by the caller; its message suggests the close
+        matches if there are any.
+    """
     close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     return FmuError(f"{what} has no variable {name!r}{hint}")

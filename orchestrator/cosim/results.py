@@ -45,7 +45,23 @@ class Results:
 
 
 def ensure_folder(folder):
-    """Create an output folder, or raise a FlexcosimError that names it."""
+    """Create an output folder, or raise a FlexcosimError that names it.
+
+    Parameters
+    ----------
+    folder : path-like
+        The folder; missing parents are created too, and an existing folder is fine.
+
+    Returns
+    -------
+    pathlib.Path
+        ``folder``, which now exists.
+
+    Raises
+    ------
+    FlexcosimError
+        The folder cannot be created (e.g. no permission, or a file in the way).
+    """
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -227,7 +227,32 @@ def _sweep(check, data):
 
 
 def validate(raw, source="<scenario>"):
-    """Validate a raw scenario dict; raise ScenarioError listing every problem."""
+    """Validate a raw scenario dict; raise ScenarioError listing every problem.
+
+    Parameters
+    ----------
+    raw : dict
+        The scenario as parsed from TOML (see the module notes for the schema),
+        possibly with overrides applied by :func:`apply`.
+    source : str or path-like
+        Where the scenario came from (a file, a sweep run); it prefixes every
+        problem and becomes :attr:`Scenario.source`, against which relative
+        ``.fmu`` paths are resolved.
+
+    Returns
+    -------
+    Scenario
+        The frozen, validated scenario; ``raw`` is kept as its ``raw``.
+
+    Raises
+    ------
+    ScenarioError
+        Every problem found, each naming the source and the dotted key: an
+        unknown or missing key, a value of the wrong type or range, a
+        ``stop_time`` [s] not after ``start_time`` [s] or not a whole number of
+        plant steps, a ``controller.step`` [s] that is not an integer multiple
+        of ``plant.step`` [s], and so on.
+    """
     check = _Checker(source)
     top = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "plant",
            "controller", "master", "connections", "sweep")
@@ -286,7 +311,28 @@ def validate(raw, source="<scenario>"):
 
 
 def parse_assignment(text):
-    """``KEY=VALUE`` of ``--set``: VALUE is TOML, and a bare word is a string."""
+    """``KEY=VALUE`` of ``--set``: VALUE is TOML, and a bare word is a string.
+
+    Parameters
+    ----------
+    text : str
+        One ``--set`` argument, e.g. ``"controller.step=0.016"`` or
+        ``"controller.parameters.observer_method=rk4"``.
+
+    Returns
+    -------
+    key : str
+        The dotted key, stripped of surrounding whitespace.
+    value : object
+        The TOML value (int, float, bool, str, list, ...), or the bare word
+        itself as a str when VALUE is not valid TOML.
+
+    Raises
+    ------
+    ScenarioError
+        ``text`` has no ``=``, an empty VALUE or a KEY that is not dotted
+        identifiers; or VALUE is neither a TOML value nor a bare word.
+    """
     key, sep, value = text.partition("=")
     key, value = key.strip(), value.strip()
     if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key) or not value:
@@ -303,6 +349,27 @@ def apply(raw, key, value, source="<scenario>"):
     """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed).
 
     ``source`` names the scenario (file, sweep run) in the error for a key whose parent is not a table.
+
+    Parameters
+    ----------
+    raw : dict
+        A raw scenario dict; it is deep-copied, not changed.
+    key : str
+        A dotted key, e.g. ``"plant.parameters.i_max1"``.
+    value : object
+        The value to set; it is not validated here (see :func:`validate`).
+    source : str or path-like
+        The scenario's name in the error message.
+
+    Returns
+    -------
+    dict
+        The modified copy of ``raw``.
+
+    Raises
+    ------
+    ScenarioError
+        A part of ``key`` before the last one names a value that is not a table.
     """
     raw = copy.deepcopy(raw)
     node = raw
@@ -317,7 +384,28 @@ def apply(raw, key, value, source="<scenario>"):
 
 
 def load(path, overrides=()):
-    """Read, override (``--set`` strings) and validate a scenario file."""
+    """Read, override (``--set`` strings) and validate a scenario file.
+
+    Parameters
+    ----------
+    path : path-like
+        The scenario TOML file.
+    overrides : iterable of str
+        ``KEY=VALUE`` strings as given to ``--set`` (see :func:`parse_assignment`),
+        applied in order before validation.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario, with ``source`` set to ``path``.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, unreadable or not valid TOML; an override is
+        malformed or sets a key below a non-table; or the overridden scenario
+        is invalid (every problem listed).
+    """
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text())
@@ -333,7 +421,27 @@ def load(path, overrides=()):
 
 
 def expand(scenario):
-    """The runs of a scenario's sweep: ``[(values dict, Scenario), ...]`` in product order."""
+    """The runs of a scenario's sweep: ``[(values dict, Scenario), ...]`` in product order.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario, with or without a ``[sweep]`` table.
+
+    Returns
+    -------
+    list of (dict, Scenario)
+        For each point of the product of the swept lists (last key varying
+        fastest): the swept dotted keys and their values, and the validated
+        scenario of that run, named ``<name>-000``, ``<name>-001``, ...
+        Without a sweep, the single pair ``({}, scenario)``.
+
+    Raises
+    ------
+    ScenarioError
+        A combination of swept values that makes the scenario invalid (raised
+        by :func:`validate` or :func:`apply`, naming the sweep run).
+    """
     if not scenario.sweep:
         return [({}, scenario)]
     keys = [k for k, _ in scenario.sweep]

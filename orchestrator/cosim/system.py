@@ -40,7 +40,28 @@ def _close(instances):
 
 
 def fmu_files(scenario, fmu_dir):
-    """The .fmu of each role, building flexcosim's own models if they are missing or stale."""
+    """The .fmu of each role, building flexcosim's own models if they are missing or stale.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The validated scenario; each role's ``fmu`` is a model name or a path to a ``.fmu`` file.
+    fmu_dir : path-like
+        Where flexcosim's own models are built (the FMI 3 ones in its ``fmi3`` subfolder);
+        they are built only when a role names a model rather than a ``.fmu`` file.
+
+    Returns
+    -------
+    dict
+        Role (``"plant"``, ``"controller"``) -> :class:`pathlib.Path` of its FMU file.
+
+    Raises
+    ------
+    ScenarioError
+        A role's FMU file does not exist (e.g. an unknown model name or a wrong path).
+    BuildError
+        Building flexcosim's own models failed (from :func:`orchestrator.fmu.build.build_all`).
+    """
     if any(not getattr(scenario, r).fmu.endswith(".fmu") for r in ROLES):
         build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version)
     paths = {}
@@ -104,7 +125,19 @@ def _check_foreign_parameters(resolved, instances):
 
 
 def declared_set_point(controller):
-    """q* = (q_ref1, q_ref2) from a controller FMU's start values, or None if it declares none."""
+    """q* = (q_ref1, q_ref2) from a controller FMU's start values, or None if it declares none.
+
+    Parameters
+    ----------
+    controller : FmuInstance
+        The controller instance, whose model description is read (no FMI call is made).
+
+    Returns
+    -------
+    list of float or None
+        ``[q_ref1, q_ref2]`` [rad], the start values of the controller's
+        variables of these names; None if it lacks either of them.
+    """
     names = ("q_ref1", "q_ref2")
     if not all(n in controller.variables for n in names):
         return None

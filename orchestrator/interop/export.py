@@ -104,7 +104,26 @@ def osp(resolved, out, fmu_dir="build/fmus"):
 
 
 def ssd_tree(scenario, facts):
-    """The SystemStructure.ssd element tree (SSP 1.0) of a scenario."""
+    """The SystemStructure.ssd element tree (SSP 1.0) of a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The validated scenario: its name, start and stop time [s].
+    facts : dict
+        What :func:`_system_facts` found by opening the system: ``links``
+        (``(from_role, from_name, to_role, to_name)`` tuples), ``paths``
+        (role -> FMU file), ``parameters`` (role -> ``(name, type, value)``)
+        and ``connectors`` (role -> ``(name, causality, unit)`` of its Real
+        inputs and outputs).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``SystemStructureDescription`` root: one component per role with
+        its connectors and parameter values, the connections, and the default
+        experiment.
+    """
     q = lambda ns, tag: f"{{{ns}}}{tag}"  # noqa: E731
     root = Element(q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": scenario.name})
     system = SubElement(root, q(SSD_NS, "System"), {"name": scenario.name})
@@ -181,7 +200,19 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
 
 
 def note(scenario):
-    """What the exported system's semantics are, for the user."""
+    """What the exported system's semantics are, for the user.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The exported scenario; only its ``algorithm`` matters.
+
+    Returns
+    -------
+    str
+        A one-line message: a jacobi scenario is exported as it runs; a
+        gauss-seidel one runs as ``master.algorithm = 'jacobi'`` once exported.
+    """
     if scenario.algorithm == "jacobi":
         return "the exported system runs as the scenario's jacobi master"
     return ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
