@@ -50,7 +50,7 @@ def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):
     assert log[-1] == "t: 4 runs, 3 already finished, 1 to run"
     changed = validate({**raw, "stop_time": 0.1}, "sweep.toml")
     log.clear()
-    sweeps.sweep(changed, tmp_path, fmu_dir, jobs=2, log=log.append)
+    sweeps.sweep(changed, tmp_path, fmu_dir, jobs=2, log=log.append, replace=True)
     assert log[-1] == "t: 4 runs, 0 already finished, 4 to run"  # a changed scenario is not reused
 
 
@@ -58,6 +58,7 @@ def test_execute_on_threads_gives_the_process_pool_summary(tmp_path, fmu_dir):
     study = validate(swept(**{"controller.parameters.observer_method": ["euler"]}), "sweep.toml")
     processes = sweeps.sweep(study, tmp_path / "processes", fmu_dir, jobs=2, log=lambda _: None)
     planned = sweeps.plan(study, tmp_path / "threads", fmu_dir)
+    sweeps.claim_folder(study, tmp_path / "threads")
     seen = []
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         results = sweeps.execute(planned.pending, pool, progress=seen.append)

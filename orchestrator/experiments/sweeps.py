@@ -274,6 +274,11 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     log : callable
         Told when files are replaced.
 
+    Returns
+    -------
+    bool
+        True if another sweep's files were removed.
+
     Raises
     ------
     FlexcosimError
@@ -303,6 +308,7 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     if old is None or old.get("identity") != identity:
         record = dict(name=scenario.name, identity=identity, source=scenario.source, raw=scenario.raw)
         _atomic_write(manifest, lambda h: json.dump(record, h, indent=2, default=str))
+    return old is not None and old.get("identity") != identity
 
 
 def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=None, replace=False):
@@ -337,9 +343,10 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
     """
     from tqdm import tqdm
 
-    claim_folder(scenario, out_dir, replace, log)
+    planned = plan(scenario, out_dir, fmu_dir)  # pure: a bad value fails here, before anything is written
+    if claim_folder(scenario, out_dir, replace, log):
+        planned = plan(scenario, out_dir, fmu_dir)  # the other sweep's runs are gone
     remove_leftovers(out_dir)
-    planned = plan(scenario, out_dir, fmu_dir)
     points = [validate(s.raw, s.source) for s in planned.specs]
     for point in {(p.plant.fmu, p.controller.fmu, p.fmi_version): p for p in points}.values():
         fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start
