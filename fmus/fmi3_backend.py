@@ -17,6 +17,7 @@ STEP_RESULTS = {status: Fmi3StepResult(status=status)
                 for status in (Status.ok, Status.warning, Status.discard, Status.error)}
 
 #: The value getters pythonfmu3 calls, with the value a getter returns for a variable it cannot read.
+REAL_GETTER, REAL_TYPE = "get_float64", Float64  # the getter that the glue speeds up, and its type
 GETTERS = {"get_float64": math.nan, "get_int32": 0, "get_int64": 0, "get_uint64": 0, "get_boolean": False,
            "get_string": ""}
 #: The value setters pythonfmu3 calls.

@@ -78,16 +78,18 @@ class GlueSlave(fmi.Slave):
         self.state_attributes.append("now")
         self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
         self._pending = ""  # the call it arrived in, until a doStep has reported it
-        self._cache_key, self._cache = None, None
+        self._outputs = None  # every output, computed on the first read after a change (see :meth:`output`)
         self._nonfinite = set()  # outputs last seen non-finite (logged when they become so)
-        self._revision = 0  # bumped whenever the internal state changes, for :meth:`output_values`
+        self._revision = 0  # bumped whenever the internal state changes
         fmi.declare_time(self)
         if "time" in self.state_attributes:
             self.finite_attributes.add("time")
 
-    def declare(self, name, causality, unit, description, getter=None, start=None):
+    def declare(self, name, causality, unit, description, getter=None, start=None, setter=None):
         """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it)."""
         kwargs = dict(causality=causality, description=description, getter=getter)
+        if setter is not None:
+            kwargs["setter"] = setter
         if causality == Causality.parameter:
             kwargs["variability"] = fmi.Variability.fixed
         elif causality == Causality.output:
@@ -119,43 +121,57 @@ class GlueSlave(fmi.Slave):
                     self.declare(f.name, Causality.parameter, f.metadata["unit"], f.metadata["description"],
                                  start=f.default)
 
-    def declare_signals(self, signals, causality, getter=None):
-        """Register signals (:class:`fmus.signals.Signal`); outputs read ``getter(k)`` for the k-th."""
+    def declare_signals(self, signals, causality):
+        """Register signals (:class:`fmus.signals.Signal`): inputs, or the outputs of :meth:`compute_outputs`."""
         for k, each in enumerate(signals):
-            read = None if getter is None else (lambda k=k: getter(k))
-            self.declare(each.name, causality, each.unit, each.description, getter=read,
-                         start=None if read else 0.0)
+            if causality == Causality.output:
+                self.declare(each.name, causality, each.unit, each.description, getter=lambda k=k: self.output(k))
+            else:  # setting an input invalidates the outputs
+                self.declare(each.name, causality, each.unit, each.description, start=0.0,
+                             setter=lambda value, name=each.name: self._set_input(name, value))
+
+    def _tabulate_real_getters(self):
+        self._real_getters = {vr: v.getter for vr, v in self.vars.items()
+                              if isinstance(v, fmi.REAL_TYPE) and not getattr(v, "dimensions", None)}
+        return self._real_getters
+
+    def _set_input(self, name, value):
+        self.__dict__[name] = value
+        self._outputs = None
 
     def build_parameters(self, parameter_class, values=None):
         """The parameter dataclass from ``values`` (default: the current ones); a bad value raises ParameterError."""
         values = vars(self) if values is None else values
         return parameter_class(**{f.name: values[f.name] for f in dataclasses.fields(parameter_class)})
 
-    def output_values(self, key, compute):
-        """The output vector ``compute()``, recomputed only when ``key`` changes; never raises.
+    def output(self, k):
+        """The k-th output; all of :meth:`compute_outputs` is computed once per change of state or inputs.
 
         Parameters
         ----------
-        key : tuple
-            What the outputs depend on (the state revision and the inputs).
-        compute : callable
-            Returns every output, in the order they were declared.
+        k : int
+            The output's position in the order of declaration.
 
         Returns
         -------
-        tuple of float
-            The outputs; all NaN (logged as an error) if ``compute`` raises. An output that
-            becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
+        float
+            Never raises: all outputs are NaN (logged as an error) if they cannot be computed, and an
+            output that becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
         """
-        if key != self._cache_key:
+        values = self._outputs
+        if values is None:
             try:
-                values = tuple(compute())
+                values = tuple(self.compute_outputs())
             except Exception as error:  # see the module docstring
                 values = (math.nan,) * len(self._output_names)
                 self.log(f"outputs at t = {self.now!r} cannot be computed ({error!r}): all are NaN", Status.error)
             self._note_nonfinite(values)
-            self._cache_key, self._cache = key, values
-        return self._cache
+            self._outputs = values
+        return values[k]
+
+    def compute_outputs(self):
+        """Every output, in the order of declaration (subclasses)."""
+        raise NotImplementedError
 
     def _note_nonfinite(self, values):
         bad = {name: v for name, v in zip(self._output_names, values) if not math.isfinite(v)}
@@ -212,6 +228,7 @@ class GlueSlave(fmi.Slave):
     def exit_initialization_mode(self):
         try:
             self._revision += 1
+            self._outputs = None
             self.mode = "stepping"
             self.configure()
         except Exception as error:  # bad parameters: every doStep is refused
@@ -256,7 +273,7 @@ class GlueSlave(fmi.Slave):
         except Exception as error:  # see the module docstring
             return self._refuse(f"doStep at t = {current_time!r} failed: {error}", Status.discard)
         values.update(fmi.step_done(self, current_time, step_size), now=current_time + step_size,
-                      _revision=self._revision + 1)
+                      _revision=self._revision + 1, _outputs=None)
         result = fmi.STEP_RESULTS[status]
         self.__dict__.update(values)  # the step takes effect here, at once
         return result
@@ -290,7 +307,7 @@ class GlueSlave(fmi.Slave):
         except Exception as error:  # StateError, ParameterError: change nothing
             self.log(f"setFMUstate refused, {self.instance_name} is unchanged: {error}", Status.error)
             return
-        values["_revision"] = self._revision + 1
+        values.update(_revision=self._revision + 1, _outputs=None)
         self.__dict__.update(values)  # the state takes effect here, at once
 
     @staticmethod
@@ -321,11 +338,19 @@ class GlueSlave(fmi.Slave):
 
 
 def _guarded_getter(name, fallback):
-    """The runtime's getter ``name``, which returns ``fallback`` (and logs) for a value it cannot read."""
+    """The runtime's getter ``name``, which returns ``fallback`` (and logs) for a value it cannot read.
+
+    Reals are read on every sample: they skip the runtime's per-variable type checks, through a
+    table of the Real variables' getters (anything else takes the runtime's path).
+    """
     base = getattr(fmi.Slave, name)
+    fast = name == fmi.REAL_GETTER
 
     def get(self, vrs):
         try:
+            if fast:
+                getters = self.__dict__.get("_real_getters") or self._tabulate_real_getters()
+                return [float(getters[vr]()) for vr in vrs]
             return base(self, vrs)
         except BaseException as error:
             if isinstance(error, KeyboardInterrupt):
@@ -444,14 +469,13 @@ class ControllerSlave(GlueSlave):
         self.declare_signals(law.INPUT_SIGNALS, Causality.input)
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes.append("x_c")
-        self.declare_signals(interface.output_signals(law), Causality.output, getter=lambda k: self.outputs()[k])
+        self.declare_signals(interface.output_signals(law), Causality.output)
 
     def measurements(self):
         return [getattr(self, name) for name in self.law.INPUTS]
 
-    def outputs(self):
-        y = self.measurements()
-        return self.output_values((self._revision, *y), lambda: interface.outputs(self.law, self._P, self.x_c, y))
+    def compute_outputs(self):
+        return interface.outputs(self.law, self._P, self.x_c, self.measurements())
 
     def configure(self):
         self._P = self.build_parameters(self.law.Parameters)

@@ -18,15 +18,13 @@ class FlexJointPlant(GlueSlave):
         self.finite_attributes |= {"x", "h_next"}
         self._off = ()  # the commands that were off in the last step (a warning when one turns off)
         self._P, self._tol = flexjoint.PlantParameters(), Tolerances()
-        self.declare_signals(flexjoint.OUTPUTS, Causality.output, getter=lambda k: self.outputs()[k])
+        self.declare_signals(flexjoint.OUTPUTS, Causality.output)
 
     def commands(self):
         return self.i_m1, self.i_m2
 
-    def outputs(self):
-        i_m = self.commands()
-        return self.output_values((self._revision, *i_m),
-                                  lambda: flexjoint.outputs(self._P, self.x, i_m, self.faulted))
+    def compute_outputs(self):
+        return flexjoint.outputs(self._P, self.x, self.commands(), self.faulted)
 
     def configure(self):
         self._P = self.build_parameters(flexjoint.PlantParameters)
