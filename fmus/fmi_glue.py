@@ -33,6 +33,10 @@ the main thread, defers exactly those: in the frame of one of these methods
 it records the interrupt for the next doStep instead of raising; anywhere
 else it calls the host's handler.
 
+The runtime's C++ layer also corrupts the host's heap at exit unless its
+interpreter guard is released first; each instance arranges that with
+:func:`fmus.runtime_state.release_at_exit`.
+
 A refused doStep returns the runtime's closest status (``fmi_backend.STEP_RESULTS``):
 fmi3Error in FMI 3.0, fmi2Discard in FMI 2.0 (pythonfmu 0.7.0 cannot return fmi2Error).
 A doStep changes the instance in one ``__dict__.update``, so that an
@@ -47,6 +51,7 @@ import threading
 
 from . import faults
 from . import fmi_backend as fmi
+from . import runtime_state
 from .controller import interface
 from .numerics import euler_step, rk4_integrate
 
@@ -67,6 +72,7 @@ class GlueSlave(fmi.Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        runtime_state.release_at_exit(self.resources)  # else the host's exit can corrupt its heap
         _guard_sigint()
         self.state_attributes = []
         self.finite_attributes = {"now"}  # state attributes that must be finite in a restored state

@@ -139,5 +139,13 @@ int main(int argc, char **argv) {
     ctrl.terminate(ctrl.c);
     plant.free_instance(plant.c);
     ctrl.free_instance(ctrl.c);
+    /* pythonfmu's library writes into its freed PyState block at exit() unless it was released
+       before (README, "An abort at exit"). The plant's, loaded first, started the interpreter:
+       releasing it finalizes Python, so it goes last. */
+    Fmu *loaded[2] = {&ctrl, &plant};
+    for (int i = 0; i < 2; i++) {
+        void (*release)(void) = (void (*)(void))dlsym(loaded[i]->lib, "finalizePythonInterpreter");
+        if (release) release();
+    }
     return 0;
 }

@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import zipfile
 from pathlib import Path
 
@@ -28,6 +29,10 @@ DEFAULT_OUT = Path("build") / "fmus"
 #: FMI version -> (runtime package, its builder module, its backend module in ``fmus``)
 RUNTIMES = {2: ("pythonfmu", "pythonfmu", "fmi2_backend.py"), 3: ("pythonfmu3", "pythonfmu3", "fmi3_backend.py")}
 BACKEND = Path("fmi_backend.py")
+# CPython 3.11's AST constructor keeps its recursion depth in interpreter-wide state, so two threads that
+# parse at once can fail with "SystemError: AST constructor recursion depth mismatch" (python/cpython#106905);
+# sweeps on a thread pool compute digests concurrently.
+_PARSE_LOCK = threading.Lock()
 
 
 def default_out(fmi=2):
@@ -126,7 +131,9 @@ def bundle_files(source_dir, module):
         files.add(rel)
         files.update(p / "__init__.py" for p in rel.parents)
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        with _PARSE_LOCK:
+            tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level > 0:
                 base = package.split(".") if package else []
                 base = base[: len(base) - (node.level - 1)]
