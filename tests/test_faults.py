@@ -199,3 +199,38 @@ def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu
     sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, log=lambda line: None)
     assert not stale_part.exists() and live_part.exists()
     assert not unpacked.exists() and remove_dead_unpacked() == []
+
+
+def test_a_figure_that_fails_keeps_the_data_and_exits_3(tmp_path, fmu_dir, capsys):
+    """alpha_l1 = 1e308 makes the control figure's axis singular (a LinAlgError in matplotlib)."""
+    from orchestrator import cli
+    from orchestrator.cosim import results
+
+    out = tmp_path / "out"
+    code = cli.main(["run", str(C1), "--out", str(out), "--fmus", str(fmu_dir), "--set", "stop_time=0.2",
+                     "--set", "controller.parameters.alpha_l1=1e308"])
+    err = capsys.readouterr().err
+    assert code == 3 and "the results are written to" in err and "paper_c1_control.png: LinAlgError" in err
+    assert "Traceback" not in err
+    res = results.read(out / "paper_c1.csv", verify=True)  # the data are there, and whole
+    assert res.diverged and res.reason == "controller.H_c = nan"  # Phi_l overflows: a runaway controller
+    assert len(res.table) == 2 and res.info["postprocess_failures"] == []
+    assert res.info["metrics"]["converging"] is False
+
+
+def test_metrics_that_fail_keep_the_data_and_are_named(tmp_path, fmu_dir, capsys, monkeypatch):
+    from orchestrator import cli
+    from orchestrator.cosim import results
+    from orchestrator.experiments import metrics
+
+    def broken(*args, **kwargs):
+        raise KeyError("plant.q_l1")
+
+    monkeypatch.setattr(metrics, "compute", broken)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(C1), "--out", str(out), "--fmus", str(fmu_dir), "--set", "stop_time=0.2"])
+    err = capsys.readouterr().err
+    assert code == 3 and "metrics: KeyError: 'plant.q_l1'" in err
+    res = results.read(out / "paper_c1.csv", verify=True)
+    assert res.info["postprocess_failures"] == ["metrics"] and res.info["metrics"] == {}
+    assert (out / "paper_c1_positions.png").is_file()  # the figures do not need the metrics
