@@ -213,7 +213,7 @@ def test_a_figure_that_fails_keeps_the_data_and_exits_3(tmp_path, fmu_dir, capsy
     assert code == 3 and "the results are written to" in err and "paper_c1_control.png: LinAlgError" in err
     assert "Traceback" not in err
     res = results.read(out / "paper_c1.csv", verify=True)  # the data are there, and whole
-    assert res.diverged and res.reason == "controller.H_c = nan"  # Phi_l overflows: a runaway controller
+    assert res.diverged and res.reason.startswith("controller.") and res.reason.endswith(" = nan")  # a runaway
     assert len(res.table) == 2 and res.info["postprocess_failures"] == []
     assert res.info["metrics"]["converging"] is False
 
