@@ -64,6 +64,14 @@ def require_finite(obj, names):
             raise ParameterError(f"{type(obj).__name__}: {name} = {getattr(obj, name)!r} must be finite", (name,))
 
 
+def require_whole(obj, names):
+    """Raise ParameterError unless every named field is a whole number >= 0 (finite and integral-valued)."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (math.isfinite(value) and value >= 0.0 and value == math.floor(value)):
+            raise ParameterError(f"{type(obj).__name__}: {name} = {value!r} must be a whole number >= 0", (name,))
+
+
 def require_choices(obj):
     """Raise ParameterError unless every :func:`choice` field holds one of its choices."""
     for f in dataclasses.fields(obj):

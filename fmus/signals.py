@@ -25,6 +25,8 @@ COMMANDS = (
     Signal("i_m1", "A", "Motor 1 current command"),
     Signal("i_m2", "A", "Motor 2 current command"),
 )
+#: The suffix of a sensor's input names: ``q_l1_true`` takes the plant output ``q_l1`` (see :func:`true`).
+TRUE_SUFFIX = "_true"
 #: The controller's part of the closed-loop storage.
 H_C = Signal("H_c", "J", "Controller part of the closed-loop storage (see README)")
 
@@ -37,6 +39,16 @@ def names(signals):
 def measured(signals):
     """The same signals as controller inputs: described as measurements of the plant output of that name."""
     return tuple(Signal(s.name, s.unit, f"Measured {s.name}, from the plant output of that name") for s in signals)
+
+
+def true(signals):
+    """The same signals as a sensor's inputs: ``<name>_true``, the true value of the plant output ``<name>``.
+
+    A sensor's outputs keep the plain names (the controller's inputs); FMI allows one variable per name,
+    so its inputs carry the suffix.
+    """
+    return tuple(Signal(s.name + TRUE_SUFFIX, s.unit, f"True {s.name}, from the plant output {s.name}")
+                 for s in signals)
 
 
 def state(name, unit):

@@ -1,7 +1,8 @@
 """The one registry of flexcosim's models: what each FMU is and which equations stand behind it.
 
 Adding a model means its equation module and its FMU glue module under
-``fmus/``, one :class:`Model` entry in :data:`MODELS`, and a scenario. The
+``fmus/``, one :class:`Model` entry in :data:`MODELS`, and a scenario (for a
+plant or a controller: a sensor is not yet a scenario role). The
 builder, the parameter resolution, the analysis, the references and the
 experiments all read this table; nothing else lists models.
 """
@@ -10,6 +11,7 @@ import types
 
 from fmus.controller import interface, pi_pbc, sat_int_pbc, sat_pbc
 from fmus.plant import flexjoint
+from fmus.sensor import encoder
 
 KINDS = ("plant", "controller", "sensor")
 
@@ -27,7 +29,7 @@ class Model:
     fmu_module : str
         Module inside ``fmus`` that defines the slave class ``name``.
     equations : module
-        The equation (plant) or law (controller) module the FMU runs.
+        The equation (plant, sensor) or law (controller) module the FMU runs.
     description : str
         One line for listings.
     """
@@ -69,6 +71,7 @@ MODELS = {m.name: m for m in (
     Model("SatPbc", "controller", "controller.satpbc_fmu", sat_pbc, "saturated position-only PBC, Prop. 2"),
     Model("SatIntPbc", "controller", "controller.satintpbc_fmu", sat_int_pbc,
           "Prop. 2 with integral-like state, Prop. 3"),
+    Model("Encoder", "sensor", "sensor.encoder_fmu", encoder, "incremental encoders: quantisation, noise, offset"),
 )}
 
 

@@ -21,6 +21,7 @@ API_MODULES = [
     "orchestrator.experiments.runs", "orchestrator.experiments.sweeps", "orchestrator.experiments.metrics",
     "orchestrator.experiments.study", "orchestrator.experiments.paper",
     "orchestrator.interop.export", "orchestrator.interop.crosscheck", "orchestrator.interop.osp_run",
+    "fmus.sensor.encoder",
 ]
 
 
