@@ -5,11 +5,12 @@ Layout per model (as the FMI cross-check repository has it)::
     <Model>/<Model>.fmu  <Model>_in.csv  <Model>_ref.csv  <Model>_ref.opt  README.md
 
 The reference is made without FMI: scipy's DOP853 (rtol 1e-12) integrates
-the FMU's own equation functions. It follows the sampling of a co-simulation
-importer such as fmpy: at every communication point t_k the input, linearly
-interpolated from ``_in.csv``, is held over [t_k, t_k + StepSize); the
-outputs recorded at t_{k+1} are computed after that step, so the feedthrough
-outputs (``tau_*``, ``i_m*``) at t_{k+1} still see the input held from t_k.
+the FMU's own equation functions (a sensor's are evaluated: it has no
+dynamics). It follows the sampling of a co-simulation importer such as fmpy:
+at every communication point t_k the input, linearly interpolated from
+``_in.csv``, is held over [t_k, t_k + StepSize); the outputs recorded at
+t_{k+1} are computed after that step, so the feedthrough outputs (``tau_*``,
+``i_m*``, a sensor's measurements) at t_{k+1} still see the input held from t_k.
 """
 
 import shutil
@@ -20,7 +21,8 @@ from scipy.integrate import solve_ivp
 
 from fmus.controller import interface
 from fmus.plant import flexjoint
-from fmus.signals import names
+from fmus.sensor import encoder
+from fmus.signals import TRUE_SUFFIX, names
 
 from .. import registry
 from ..cosim.results import _atomic_write, ensure_folder
@@ -29,15 +31,24 @@ from ..fmu.build import build_all
 OPTIONS = dict(StartTime=0.0, StopTime=10.0, StepSize=0.01, RelTol=1e-6)
 
 
-def _inputs(model, t):
-    """Smooth test inputs: currents beyond the 1.2 A limit for the plant, a swinging robot for controllers."""
-    if model == "FlexJointPlant":
-        return {"i_m1": 1.5 * np.sin(0.8 * t), "i_m2": 0.8 * np.cos(1.3 * t)}
+def _swinging_robot(t):
+    """The angles and rates of a smoothly swinging robot at times ``t``, by signal name."""
     q = {"q_l1": -1.0 + np.cos(0.5 * t), "q_l2": 1.0 - np.exp(-0.3 * t) * np.cos(t),
          "q_m1": -1.0 + 1.1 * np.cos(0.5 * t), "q_m2": 1.0 - np.exp(-0.3 * t) * np.cos(1.2 * t)}
     dq = {"dq_l1": -0.5 * np.sin(0.5 * t), "dq_l2": np.exp(-0.3 * t) * (0.3 * np.cos(t) + np.sin(t)),
           "dq_m1": -0.55 * np.sin(0.5 * t), "dq_m2": np.exp(-0.3 * t) * (0.3 * np.cos(1.2 * t) + 1.2 * np.sin(1.2 * t))}
-    return {name: {**q, **dq}[name] for name in registry.model(model).equations.INPUTS}
+    return {**q, **dq}
+
+
+def _inputs(model, t):
+    """Smooth test inputs: currents beyond the 1.2 A limit for the plant, a swinging robot for the others."""
+    entry = registry.model(model)
+    if entry.kind == "plant":
+        return {"i_m1": 1.5 * np.sin(0.8 * t), "i_m2": 0.8 * np.cos(1.3 * t)}
+    robot = _swinging_robot(t)
+    if entry.kind == "sensor":  # its inputs are the true angles: q_l1_true <- q_l1, ...
+        return {s.name: robot[s.name.removesuffix(TRUE_SUFFIX)] for s in encoder.INPUTS}
+    return {name: robot[name] for name in entry.equations.INPUTS}
 
 
 def _plant_reference(grid, u):
@@ -69,6 +80,14 @@ def _controller_reference(model, grid, y):
     return pd.DataFrame(rows, columns=["time", *names(interface.output_signals(law))])
 
 
+def _sensor_reference(grid, q):
+    P, q = encoder.EncoderParameters(), q.tolist()  # Python floats, as the FMU computes with
+    rng, rows = encoder.noise_generator(P.seed), []
+    for k, t in enumerate(grid):  # n_0 at the initialisation, then one sample per step; the start is q(t_0)
+        rows.append([t, *encoder.outputs(P, q[max(k - 1, 0)], q[0], encoder.standard_normals(rng))])
+    return pd.DataFrame(rows, columns=["time", *names(encoder.OUTPUTS)])
+
+
 def reference(model, options=OPTIONS):
     """``(inputs, reference)`` DataFrames of one model.
 
@@ -80,8 +99,7 @@ def reference(model, options=OPTIONS):
     Parameters
     ----------
     model : str
-        ``"FlexJointPlant"`` or a controller name of
-        :data:`orchestrator.registry.MODELS`.
+        A model name of :data:`orchestrator.registry.MODELS`.
     options : dict
         ``StartTime``, ``StopTime`` and ``StepSize`` [s] (``RelTol`` is only
         written to the ``.opt`` file by :func:`write`).
@@ -92,7 +110,7 @@ def reference(model, options=OPTIONS):
         ``time`` [s] and the model's inputs on the grid: the current commands
         ``i_m1``, ``i_m2`` [A] for the plant (``i_m1`` exceeds the 1.2 A
         limit), the measurements of ``law.INPUTS`` of a swinging robot for a
-        controller.
+        controller, that robot's true angles ``q_*_true`` for the Encoder.
     reference : pandas.DataFrame
         ``time`` and every output of the model in the FMU's order (named
         without prefix) on the same grid.
@@ -101,10 +119,24 @@ def reference(model, options=OPTIONS):
     grid = options["StartTime"] + np.arange(n + 1) * options["StepSize"]
     inputs = pd.DataFrame({"time": grid, **_inputs(model, grid)})
     values = inputs.drop(columns="time").to_numpy()
-    ref = _plant_reference(grid, values) if model == "FlexJointPlant" else _controller_reference(model, grid, values)
-    return inputs, ref
+    kind = registry.model(model).kind
+    if kind == "plant":
+        return inputs, _plant_reference(grid, values)
+    if kind == "sensor":
+        return inputs, _sensor_reference(grid, values)
+    return inputs, _controller_reference(model, grid, values)
 
 
+#: Per kind of model: how its reference was made, and a note on it, for the bundle's README.
+_METHODS = {
+    "plant": ("integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14", ""),
+    "controller": ("integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14",
+                   'Controller states are integrated as the continuous ODE; the FMU\'s default\n'
+                   '`observer_method = "rk4"` with 1 ms sub-steps agrees with it to about 1e-7.\n'),
+    "sensor": ("evaluated at each communication point (it has no dynamics)",
+               f"It runs with its default parameters: {encoder.QUANSER_COUNTS:g} counts per revolution,\n"
+               "counting from the input at t_0, no noise and no offset.\n"),
+}
 _README = """# Cross-check bundle: {model}
 
 - `{model}.fmu`: the FMU (FMI 2.0 co-simulation, built by flexcosim from its stdlib-only sources).
@@ -113,13 +145,11 @@ _README = """# Cross-check bundle: {model}
 - `{model}_ref.csv`: the reference result.
 
 How the reference was made: without FMI, from the same equation functions that the FMU runs
-(flexcosim's `fmus` package), integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14. At every
+(flexcosim's `fmus` package), {method}. At every
 communication point t_k the input, linearly interpolated from `_in.csv`, is held until t_k +
 StepSize; the outputs at t_{{k+1}} are recorded after that step, so direct-feedthrough outputs
-(`tau_*`, `i_m*`, `H_c`) at t_{{k+1}} are computed with the input held from t_k. Controller states
-are integrated as the continuous ODE; the FMU's default `observer_method = "rk4"` with 1 ms
-sub-steps agrees with it to about 1e-7.
-
+(`tau_*`, `i_m*`, `H_c`, the Encoder's angles) at t_{{k+1}} are computed with the input held from t_k.
+{note}
 Reproduce: `fmpy simulate {model}.fmu --input-file {model}_in.csv --output-interval {step}
 --stop-time {stop}`, then compare with `fmpy.util.validate_result`.
 """
@@ -163,8 +193,9 @@ def write(out, fmu_dir="build/fmus", options=OPTIONS):
         _atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False, float_format="%.17g"))
         _atomic_write(folder / f"{model}_ref.opt",
                       lambda h: h.write("".join(f"{k},{v!r}\n" for k, v in options.items())))
+        method, note = _METHODS[registry.model(model).kind]
         (folder / "README.md").write_text(_README.format(model=model, step=options["StepSize"],
-                                                         stop=options["StopTime"]))
+                                                         stop=options["StopTime"], method=method, note=note))
         folders[model] = folder
     return folders
 
