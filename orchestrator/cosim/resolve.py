@@ -116,9 +116,12 @@ def _resolve_component(scenario, role, problems):
             problems.append(f"{scenario.source}: {role}.fmu: unknown model {component.fmu!r}; use one of "
                             f"{', '.join(registry.names(role))} or a path to a .fmu file")
         return ResolvedComponent(role, None, dict(component.parameters), {})
+    if model.kind != role:  # its parameters are not this role's: nothing more to check
+        why = f" (a {model.kind} is not yet a role of a scenario)" if model.kind not in ROLES else ""
+        problems.append(f"{scenario.source}: {role}.fmu: {model.name} is a {model.kind} model, not a {role}{why};"
+                        f" use one of {', '.join(registry.names(role))}")
+        return ResolvedComponent(role, model, dict(component.parameters), {})
     where = f"{scenario.source}: {role}.parameters"
-    if model.kind != role:
-        problems.append(f"{scenario.source}: {role}.fmu: {model.name} is a {model.kind} model, not a {role}")
     fields = {f.name: (cls, f) for cls in model.parameter_classes for f in dataclasses.fields(cls)}
     values, by_class = {}, {cls: {} for cls in model.parameter_classes}
     for name, value in component.parameters.items():
