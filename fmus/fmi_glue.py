@@ -1,4 +1,4 @@
-"""FMI glue shared by the four FMUs: variables with units, FMU state, errors.
+"""FMI glue shared by the FMUs: variables with units, FMU state, errors.
 
 The same glue serves FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3): the
 builder bundles ``fmi2_backend.py`` or ``fmi3_backend.py`` as

@@ -47,7 +47,8 @@ def true(signals):
     A sensor's outputs keep the plain names (the controller's inputs); FMI allows one variable per name,
     so its inputs carry the suffix.
     """
-    return tuple(Signal(s.name + TRUE_SUFFIX, s.unit, f"True {s.name}, from the plant output {s.name}")
+    return tuple(Signal(s.name + TRUE_SUFFIX, s.unit,
+                        f"True {s.description[0].lower()}{s.description[1:]}: the plant output {s.name}")
                  for s in signals)
 
 

@@ -120,7 +120,7 @@ def make_parser():
         p.set_defaults(handler=handler)
         return p
 
-    p = command("build", _build, "build the four FMUs (only those whose sources changed)")
+    p = command("build", _build, "build the FMUs (only those whose sources changed)")
     p.add_argument("--out", default=None, help="output folder (default: build/fmus, or build/fmus/fmi3)")
     p.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default: 2)")
     p.add_argument("--force", action="store_true", help="rebuild even when up to date")

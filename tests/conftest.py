@@ -1,4 +1,4 @@
-"""Shared fixtures: the four FMUs, built once per test session into a temporary folder."""
+"""Shared fixtures: the FMUs, built once per test session into a temporary folder."""
 import pytest
 
 from orchestrator.fmu.build import build_all

@@ -55,8 +55,8 @@ from ..signals import ANGLES, Signal, names, true
 
 #: The encoder's signal interface: the true angles in, the measured angles out (the controllers' inputs).
 INPUTS = true(ANGLES)
-OUTPUTS = tuple(Signal(s.name, s.unit, f"Measured {s.name}: the encoder's reading of {s.name}_true")
-                for s in ANGLES)
+OUTPUTS = tuple(Signal(s.name, s.unit, f"{s.description}, as the encoder measures it from {t.name}")
+                for s, t in zip(ANGLES, INPUTS))
 CHANNELS = names(ANGLES)
 #: The parameter names of each kind, in channel order.
 COUNTS = tuple(f"counts_{c}" for c in CHANNELS)

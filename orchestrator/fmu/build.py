@@ -1,4 +1,4 @@
-"""Build the four FMUs from the stdlib-only sources in :mod:`fmus`.
+"""Build the registry's FMUs from the stdlib-only sources in :mod:`fmus`.
 
 Bundling scheme. pythonfmu FMUs in one process share one interpreter and its
 ``sys.modules``. So that an FMU always runs its own code, each FMU carries
