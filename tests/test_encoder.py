@@ -205,6 +205,7 @@ def test_a_scenario_refuses_the_encoder_as_a_plant_or_a_controller(role):
     raw[role].update(fmu="Encoder", parameters={"counts_q_l1": 1.5})  # its parameters are not checked then
     with pytest.raises(ScenarioError) as refused:
         resolved_scenario(raw)
-    assert refused.value.problems == [
-        f"test.toml: {role}.fmu: Encoder is a sensor model, not a {role} (a sensor is not yet a role of a scenario);"
-        f" use one of {'FlexJointPlant' if role == 'plant' else 'PiPbc, SatPbc, SatIntPbc'}"]
+    others = "FlexJointPlant" if role == "plant" else "PiPbc, SatPbc, SatIntPbc"
+    expected = (f"test.toml: {role}.fmu: Encoder is a sensor model, not a {role} (a sensor is not yet a role of a"
+                f" scenario); use one of {others}")
+    assert refused.value.problems == [expected]

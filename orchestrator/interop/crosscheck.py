@@ -131,11 +131,11 @@ def reference(model, options=OPTIONS):
 _METHODS = {
     "plant": ("integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14", ""),
     "controller": ("integrated by scipy's DOP853 with rtol 1e-12, atol 1e-14",
-                   'Controller states are integrated as the continuous ODE; the FMU\'s default\n'
-                   '`observer_method = "rk4"` with 1 ms sub-steps agrees with it to about 1e-7.\n'),
+                   ('Controller states are integrated as the continuous ODE; the FMU\'s default\n'
+                    '`observer_method = "rk4"` with 1 ms sub-steps agrees with it to about 1e-7.\n')),
     "sensor": ("evaluated at each communication point (it has no dynamics)",
-               f"It runs with its default parameters: {encoder.QUANSER_COUNTS:g} counts per revolution,\n"
-               "counting from the input at t_0, no noise and no offset.\n"),
+               (f"It runs with its default parameters: {encoder.QUANSER_COUNTS:g} counts per revolution,\n"
+                "counting from the input at t_0, no noise and no offset.\n")),
 }
 _README = """# Cross-check bundle: {model}
 
