@@ -375,11 +375,26 @@ def _guarded_getter(name, fallback):
 
 
 def _guarded_setter(name):
-    """The runtime's setter ``name``, which skips (and logs) a value it cannot set."""
+    """The runtime's setter ``name``, which skips (and logs) a value it cannot or may not set.
+
+    A fixed parameter may only be set before ``exitInitializationMode`` (FMI 2.0, 3.0); the
+    runtimes would take it later and report it back while the model keeps the old value.
+    """
     base = getattr(fmi.Slave, name)
 
     def set_(self, vrs, values):
         try:
+            if self.mode in ("stepping", "terminated"):
+                fixed = self.__dict__.get("_fixed_vrs")
+                if fixed is None:
+                    fixed = self._fixed_vrs = {vr for vr, v in self.vars.items()
+                                               if v.variability in (fmi.Variability.fixed, fmi.Variability.constant)}
+                if not fixed.isdisjoint(vrs):
+                    refused = [_variable_name(self, vr) for vr in vrs if vr in fixed]
+                    self.log(f"{name} of {', '.join(refused)} after initialisation refused: a fixed parameter "
+                             f"keeps the value it had at exitInitializationMode", Status.error)
+                    kept = [(vr, value) for vr, value in zip(vrs, values) if vr not in fixed]
+                    vrs, values = [vr for vr, _ in kept], [value for _, value in kept]
             base(self, vrs, values)
         except BaseException as error:
             if isinstance(error, KeyboardInterrupt):

@@ -93,7 +93,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     FlexcosimError
         A scenario, FMU or output-folder problem.
     """
-    from .cosim import master
+    from .cosim import interrupts, master
     from .cosim.resolve import resolve
     from .cosim.system import declared_set_point, open_system
     from .experiments import metrics, runs
@@ -102,8 +102,8 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     fmu_dir = DEFAULT_FMUS if fmu_dir is None else fmu_dir
     if out is not None:
         return runs.run(resolved, out, fmu_dir, figures)[0]
-    with open_system(resolved, fmu_dir) as system:
-        res = master.run(system, scenario)
+    with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
+        res = master.run(system, scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
     res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller.model)
     return res

@@ -88,9 +88,10 @@ def test_bad_input_exits_non_zero_naming_the_problem(in_process, tmp_path, fmu_d
 def test_build_fmi3_from_the_command_line(tmp_path):
     done = flexcosim("build", "--fmi", "3", "--out", tmp_path)
     assert done.returncode == 0, done.stderr
-    assert sorted(p.name for p in tmp_path.glob("*.fmu")) == ["FlexJointPlant.fmu", "PiPbc.fmu", "SatIntPbc.fmu",
-                                                              "SatPbc.fmu"]
-    assert flexcosim("build", "--fmi", "3", "--out", tmp_path).stdout.count("up to date") == 4
+    from orchestrator.registry import MODELS
+
+    assert sorted(p.name for p in tmp_path.glob("*.fmu")) == sorted(f"{name}.fmu" for name in MODELS)
+    assert flexcosim("build", "--fmi", "3", "--out", tmp_path).stdout.count("up to date") == len(MODELS)
 
 
 def test_missing_scenario_file(in_process, tmp_path):

@@ -214,7 +214,7 @@ def test_a_figure_that_fails_keeps_the_data_and_exits_3(tmp_path, fmu_dir, capsy
     assert "Traceback" not in err
     res = results.read(out / "paper_c1.csv", verify=True)  # the data are there, and whole
     assert res.diverged and res.reason.startswith("controller.") and res.reason.endswith(" = nan")  # a runaway
-    assert len(res.table) == 2 and res.info["postprocess_failures"] == []
+    assert len(res.table) == 2 and res.info["postprocess_failures"] == ["paper_c1_control.png"]
     assert res.info["metrics"]["converging"] is False
 
 
@@ -234,3 +234,15 @@ def test_metrics_that_fail_keep_the_data_and_are_named(tmp_path, fmu_dir, capsys
     res = results.read(out / "paper_c1.csv", verify=True)
     assert res.info["postprocess_failures"] == ["metrics"] and res.info["metrics"] == {}
     assert (out / "paper_c1_positions.png").is_file()  # the figures do not need the metrics
+
+
+def test_a_signal_reaching_the_workers_of_a_sweep_comes_back_as_an_interrupt(tmp_path, fmu_dir, study):
+    """SIGTERM to the whole group reaches the workers too: their Interrupted must survive the trip back."""
+    out = tmp_path / "out"
+    process = start(*sweep_args(study, out, fmu_dir))
+    assert wait_for(lambda: len(_finished_runs(out)) >= 1, 60), "no run finished"
+    os.killpg(process.pid, signal.SIGTERM)
+    _, err = process.communicate(timeout=20)
+    assert process.returncode == 128 + signal.SIGTERM, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert group_gone(process.pid, 5)

@@ -478,3 +478,18 @@ def test_state_checks_name_the_problem():
     assert faults.step_problem(0.0, 1e-3) == ""
     for t, h in [(0.0, 0.0), (0.0, -1.0), (0.0, math.nan), (0.0, math.inf), (math.inf, 1e-3)]:
         assert faults.step_problem(t, h)
+
+
+@pytest.mark.parametrize("model", ["SatPbc", "FlexJointPlant"])
+def test_a_fixed_parameter_set_after_initialisation_is_refused(fmu_paths, model):
+    """Before, setReal(K_c1, -3) after exitInitializationMode returned OK and getReal then reported -3
+    while the law went on with 5."""
+    from orchestrator.cosim.instance import FmuInstance
+
+    name = {"SatPbc": "K_c1", "FlexJointPlant": "D_m1"}[model]
+    with FmuInstance(fmu_paths[model], f"fixed-{model}") as inst:
+        inst.initialize({})
+        before = inst.get([name])
+        inst.set([name], [-3.0])
+        assert inst.get([name]) == before
+        assert any("after initialisation refused: a fixed parameter" in m and name in m for m in inst.messages)

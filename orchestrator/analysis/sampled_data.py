@@ -395,12 +395,17 @@ def analyze(resolved, scan=True):
     Raises
     ------
     ScenarioError
-        The scenario does not use flexcosim's own plant and controller.
+        The scenario does not use flexcosim's own plant and controller, or its values are so
+        extreme that the linearisation overflows or its matrices are singular.
     """
     # The matrices are at most about 20 x 20: BLAS threads only add synchronisation, and they
     # oversubscribe the cores while sweep workers run (measured: 1.34 s against 0.64 s under load).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _analyze(resolved, scan)
+        try:
+            return _analyze(resolved, scan)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:  # extreme but finite values
+            raise ScenarioError([f"{resolved.scenario.source}: the linear analysis cannot handle these parameters "
+                                 f"({type(error).__name__}: {error})"]) from None
 
 
 def _analyze(resolved, scan):

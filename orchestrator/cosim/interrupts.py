@@ -21,6 +21,9 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(signal.Signals(signum).name)
         self.signum = int(signum)
 
+    def __reduce__(self):  # a sweep worker's interrupt comes back to the parent as itself
+        return type(self), (self.signum,)
+
 
 class StopRequest:
     """The flag the handlers set; ``raise_if_set()`` is cheap enough to call every sample."""
@@ -55,7 +58,8 @@ def deferred():
 
     Nested uses share the outermost request. On leaving the block the previous
     handlers come back, and a signal that arrived and was not acted upon is
-    raised as :class:`Interrupted`, so it is never lost.
+    raised as :class:`Interrupted`, so it is not lost (unless the block ends
+    with another exception, which then propagates instead).
 
     Yields
     ------
@@ -69,7 +73,7 @@ def deferred():
         yield current.__self__
         return
     request = StopRequest()
-    # a signal the process was told to ignore (nohup, a background job of a script) stays ignored
+    # a signal the process was started with ignored (e.g. SIGINT in a background job of a script) stays ignored
     previous = {s: signal.signal(s, request._handle) for s in STOP_SIGNALS if signal.getsignal(s) != signal.SIG_IGN}
     try:
         yield request

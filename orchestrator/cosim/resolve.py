@@ -14,6 +14,7 @@ import dataclasses
 import difflib
 
 from fmus.controller.interface import ObserverOptions
+from fmus.faults import is_number
 from fmus.parameters import ParameterError
 
 from .. import registry
@@ -104,10 +105,6 @@ class Resolved:
         return list(law.bounds(self.law_parameters)) if law and hasattr(law, "bounds") else None
 
 
-def _is_number(value):
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _resolve_component(scenario, role, problems):
     component = getattr(scenario, role)
     model = registry.model(component.fmu)
@@ -134,7 +131,7 @@ def _resolve_component(scenario, role, problems):
         if isinstance(field.default, str):
             ok, kind = isinstance(value, str), "String"
         else:
-            ok, kind = _is_number(value), "Real"
+            ok, kind = is_number(value), "Real"
         if not ok:
             problems.append(f"{where}.{name}: {model.name} ({role}): {name} is {kind}, "
                             f"got {type(value).__name__} {value!r}")
@@ -149,12 +146,17 @@ def _resolve_component(scenario, role, problems):
             named = [n for n in error.names if n in given] or list(error.names[:1]) or ["?"]
             reason = str(error).removeprefix(f"{cls.__name__}: ")
             problems.append(f"{where}.{named[0]}: {model.name} ({role}): {reason}")
-    for name, value in values.items():  # a run that would start diverged is not a run
+        except ArithmeticError as error:  # a check's arithmetic overflowed: the values are beyond any model
+            named = ", ".join(given) or "?"
+            problems.append(f"{where}.{named}: {model.name} ({role}): these values are too large for the model's "
+                            f"checks ({type(error).__name__}: {error})")
+    for name, value in values.items():  # an angle beyond the divergence limit: the run would diverge at once
         cls, field = fields[name]
-        if name.endswith("_0") and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
+        angle = name.endswith("_0") or name.startswith("q_ref")
+        if angle and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
             problems.append(f"{where}.{name}: {model.name} ({role}): {name} = {value!r} rad is beyond "
-                            f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would start "
-                            f"diverged")
+                            f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would "
+                            f"{'start' if name.endswith('_0') else 'end'} diverged")
     return ResolvedComponent(role, model, values, groups)
 
 

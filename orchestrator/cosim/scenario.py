@@ -51,6 +51,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from fmus.faults import is_number
+
 from ..errors import FlexcosimError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
@@ -130,10 +132,6 @@ def _whole(ratio):
     return math.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
 
 
-def _is_number(value):
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 class _Checker:
     """Collects problems while reading a raw scenario dict."""
 
@@ -162,7 +160,7 @@ class _Checker:
         if key not in data:
             return default
         value = data[key]
-        if not _is_number(value) or not math.isfinite(value):
+        if not is_number(value) or not math.isfinite(value):
             self.problem(dotted, f"must be a finite number, got {value!r}")
             return default
         if positive and value <= 0:
@@ -403,8 +401,9 @@ def load(path, overrides=()):
     ------
     ScenarioError
         The file is missing, unreadable or not valid TOML; an override is
-        malformed or sets a key below a non-table; or the overridden scenario
-        is invalid (every problem listed).
+        malformed, sets a key below a non-table or sets a key that the
+        ``[sweep]`` sets in every run; or the overridden scenario is invalid
+        (every problem listed).
     """
     path = Path(path)
     try:
@@ -415,9 +414,17 @@ def load(path, overrides=()):
         raise ScenarioError([f"{path}: cannot read: {error}"]) from None
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError([f"{path}: not valid TOML: {error}"]) from None
+    keys = []
     for text in overrides:
-        raw = apply(raw, *parse_assignment(text), source=path)
-    return validate(raw, path)
+        key, value = parse_assignment(text)
+        raw = apply(raw, key, value, source=path)
+        keys.append(key)
+    scenario = validate(raw, path)
+    swept = [key for key in keys if key in dict(scenario.sweep)]
+    if swept:  # the sweep would set them again in every run: the override would do nothing
+        raise ScenarioError([f"{path}: --set {key}: this key is swept ([sweep] sets it in every run); change "
+                             f"its values in the scenario's [sweep] table instead" for key in swept])
+    return scenario
 
 
 def expand(scenario):

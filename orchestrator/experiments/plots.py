@@ -14,9 +14,13 @@ def _tex(name):
 
 
 def _save(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from ..cosim.results import _atomic_write
+
+    try:
+        fig.tight_layout()
+        _atomic_write(path, lambda handle: fig.savefig(handle, dpi=110, format="png"), mode="wb")
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -1,6 +1,7 @@
 """One scenario run end to end (CSV, metrics, plots) and the key that identifies it (sweeps: sweeps.py)."""
 import hashlib
 import json
+from pathlib import Path
 
 from . import metrics, plots
 from ..cosim import interrupts, master, results
@@ -68,13 +69,32 @@ def spec_hash(scenario, fmu_dir, digests=None):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _postprocess(res, resolved, out_dir, figures):
+    """The metrics (into ``res.info``) and the figures; what failed, by name."""
+    q_ref, failures = res.info["q_ref"], {}
+    try:
+        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
+    except Exception as error:  # noqa: BLE001 - reported by name, with the data kept
+        failures["metrics"] = error
+        res.info["metrics"] = {}
+    drawings = {f"{res.name}_positions.png": lambda path: plots.positions(res, path, q_ref),
+                f"{res.name}_control.png": lambda path: plots.control(res, path, resolved.saturation_bounds)}
+    for file_name, draw in drawings.items() if figures else ():
+        try:
+            draw(out_dir / file_name)
+        except Exception as error:  # noqa: BLE001 - as above
+            failures[file_name] = error
+    return failures
+
+
 def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
     The CSV and the JSON are written as soon as the simulation ends, so that a
     metric or a figure that fails afterwards loses nothing; the JSON is then
-    rewritten with the metrics. SIGINT and SIGTERM stop the simulation between
-    samples, and nothing is written then.
+    rewritten with the metrics and what failed. SIGINT and SIGTERM stop the
+    simulation between samples, and nothing is written then; one that comes
+    after the simulation takes effect when the run's files are complete.
 
     Parameters
     ----------
@@ -102,29 +122,24 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
         A stop signal arrived during the simulation; nothing was written.
     """
     scenario = resolved.scenario
-    out_dir = results.ensure_folder(out_dir)
+    created = not Path(out_dir).exists()
+    out_dir = results.ensure_folder(out_dir)  # an unwritable folder fails here, before the simulation
     results.remove_leftovers(out_dir)
+    # the whole run, post-processing included, completes or stops between samples: no half-written set
     with interrupts.deferred() as stop:
-        with open_system(resolved, fmu_dir) as system:
-            res = master.run(system, scenario, stop)
-            res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
-        res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
-        results.write(res, out_dir)
-    q_ref, failures = res.info["q_ref"], {}
-    try:
-        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
-    except Exception as error:  # noqa: BLE001 - reported by name below, with the data kept
-        failures["metrics"] = error
-        res.info["metrics"] = {}
-    res.info["postprocess_failures"] = sorted(failures)
-    results.write_meta(res, out_dir)
-    figure_jobs = {f"{res.name}_positions.png": lambda path: plots.positions(res, path, q_ref),
-                   f"{res.name}_control.png": lambda path: plots.control(res, path, resolved.saturation_bounds)}
-    for file_name, draw in figure_jobs.items() if figures else ():
         try:
-            draw(out_dir / file_name)
-        except Exception as error:  # noqa: BLE001 - as above
-            failures[file_name] = error
+            with open_system(resolved, fmu_dir) as system:
+                res = master.run(system, scenario, stop)
+                res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+        except BaseException:
+            if created and not any(out_dir.iterdir()):
+                out_dir.rmdir()  # bad input leaves no trace
+            raise
+        res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
+        results.write(res, out_dir)  # the data first
+        failures = _postprocess(res, resolved, out_dir, figures)
+        res.info["postprocess_failures"] = sorted(failures)
+        results.write_meta(res, out_dir)
     if failures:
         lines = [f"{what}: {type(error).__name__}: {error}" for what, error in failures.items()]
         raise PostprocessError("\n  ".join([f"{res.name}: the results are written to {out_dir}, "

@@ -131,9 +131,9 @@ def _finished(resolved, out_dir, key):
         if json.loads(meta.read_text()).get("spec_hash") != key:
             return None
         res = read(meta.with_suffix(".csv"), verify=True)  # a CSV cut short or replaced is not finished
-    except (OSError, ValueError, KeyError):
+        return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller.model)
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):  # anything else than our own files
         return None
-    return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller.model)
 
 
 def _worker(raw, source, out_dir, fmu_dir):
@@ -292,16 +292,19 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     except FileNotFoundError:
         old = None
     except (OSError, ValueError):
-        old = {"name": "?", "identity": "unreadable", "raw": {}}
+        old = {"name": "?", "identity": "unreadable"}
     if old is not None and old.get("identity") != identity:
-        changed = _differences(old.get("raw", {}), scenario.raw) or ["(unreadable sweep.json)"]
+        why = (f"they differ in {', '.join(_differences(old['raw'], scenario.raw))}"
+               if isinstance(old.get("raw"), dict) else "its sweep.json cannot be read")
         if not replace:
             raise FlexcosimError(f"{out_dir} holds the runs of sweep {old.get('name')!r} made with other settings "
-                                 f"(they differ in {', '.join(changed)}); run into a new folder with --out NEW_DIR, "
+                                 f"({why}); run into a new folder with --out NEW_DIR, "
                                  f"or replace this one with --replace")
         name = old.get("name", "")
-        stale = [p for p in Path(out_dir).iterdir() if p.name == "summary.csv" or (
-            name and p.name.startswith(f"{name}-") or p.name == f"{name}_metrics.png")]
+        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json
+        stale = [p for p in Path(out_dir).iterdir() if p.name in ("summary.csv", f"{name}_metrics.png")
+                 or (name and p.suffix in (".csv", ".json", ".png")
+                     and (p.stem == name or p.stem.startswith(f"{name}-")))]
         for path in stale:
             path.unlink()
         log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
