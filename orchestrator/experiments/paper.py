@@ -1,5 +1,6 @@
 """``flexcosim paper``: the paper's experiments, the sampling study, and report.md with figures."""
 import dataclasses
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -141,11 +142,91 @@ def _setup(resolved):
 
 def _facts(experiments):
     """The values the report's prose states besides its tables: set-ups, law parameters, thresholds."""
-    c1, prop3 = experiments[C1].law_parameters, experiments[PROP3].law_parameters
     return dict(setup={name: _setup(resolved) for name, resolved in experiments.items()},
-                R_cm1={C1: c1.R_cm1, PROP3: prop3.R_cm1},
-                x_cm_euler_limit=2.0 / (c1.R_cm1 * (c1.alpha_m1 * c1.beta_m1 + c1.K_c1)),
+                euler_limits={run: _euler_limits(experiments[run].law_parameters) for run in (C1, PROP3)},
                 converging_ratio=metrics.CONVERGING_RATIO, scan=analysis.SCAN[:2], probe_factor=PROBE_FACTOR)
+
+
+def _euler_limits(P):
+    """Each observer state's explicit Euler limit h = 2 / |d|, d its own diagonal term at the set point.
+
+    At q = q* and x_c = 0 the Jacobian's diagonal is -R_cl_i alpha_l_i beta_l_i for x_cl_i (none when
+    alpha_l_i = 0), -R_cm_i (alpha_m_i beta_m_i + K_c_i) for x_cm_i, and for Prop. 3's sigma_i
+    -K_sigma_i (the Hessian term's derivative in sigma is multiplied by q_m - q* = 0).
+
+    Parameters
+    ----------
+    P : object
+        Law parameters with the per-joint fields ``alpha_l1``, ... (``K_sigma1`` ... when sigma exists).
+
+    Returns
+    -------
+    list of tuple
+        ``(state, formula, limit [s])`` per observer state, in state order.
+    """
+    def get(stem, i):
+        return getattr(P, f"{stem}{i}")
+
+    out = [(f"x_cl{i}", f"2 / (R_cl{i} alpha_l{i} beta_l{i})", 2.0 / (get("R_cl", i) * get("alpha_l", i) * get("beta_l", i)))
+           for i in (1, 2) if get("alpha_l", i) != 0]
+    out += [(f"x_cm{i}", f"2 / (R_cm{i} (alpha_m{i} beta_m{i} + K_c{i}))",
+             2.0 / (get("R_cm", i) * (get("alpha_m", i) * get("beta_m", i) + get("K_c", i)))) for i in (1, 2)]
+    out += [(f"sigma{i}", f"2 / K_sigma{i}", 2.0 / get("K_sigma", i)) for i in (1, 2) if hasattr(P, f"K_sigma{i}")]
+    return out
+
+
+def _radius(r):
+    """ρ with as many decimals as it takes to print it on the right side of 1 (3 at least)."""
+    if not math.isfinite(r):
+        return str(r)
+    for digits in range(3, 16):
+        text = f"{r:.{digits}f}"
+        if (float(text) < 1.0) == (r < 1.0):
+            return text
+    return repr(r)
+
+
+def _settled(prop2, stop_time):
+    """The sentence on how many Prop. 2 cases each link has settled in, by the end of the runs.
+
+    Parameters
+    ----------
+    prop2 : pandas.DataFrame
+        The Prop. 2 rows of the experiments table.
+    stop_time : str or None
+        Their shared run length as text; None when they differ.
+    """
+    n = len(prop2)
+    if n == 0:
+        return "No Prop. 2 case ran."
+    clauses = []
+    for i in (1, 2):
+        k = int(prop2[f"settling_time_l{i}"].notna().sum())
+        cases = (" Prop. 2 case" if n == 1 else " Prop. 2 cases") if i == 1 or n == 1 else ""
+        if n == 1:
+            where = f"has {'' if k else 'not '}settled in the one{cases}"
+        elif k == 0:
+            where = f"has not settled in {'either' if n == 2 else 'any'} of the {n}{cases}"
+        elif k == n:
+            where = f"has settled in {'both' if n == 2 else f'all {n}'}{cases}"
+        else:
+            where = f"has settled in {k} of the {n}{cases}"
+        clauses.append(f"link {i} {where} (|final error| up to {prop2[f'final_error_l{i}'].abs().max():.2g} rad)")
+    start = f"After {stop_time}" if stop_time else "By the end of its run"
+    return f"{start}, {clauses[0]}; {clauses[1]}."
+
+
+def _euler_text(name, limits, analysed):
+    """Which observer state's own Euler limit is the smallest, beside the analysed ``max_stable_step``."""
+    state, formula, value = min(limits, key=lambda entry: entry[2])
+    others = ", ".join(f"{s} {_time(v)}" for s, _, v in limits if s != state)
+    text = (f"For {name}, the smallest of these is {state}'s, h = {formula} = {_time(value)}"
+            f"{f' (others: {others})' if others else ''}, beside the analysed max_stable_step of ")
+    if analysed is None or pd.isna(analysed) or analysed == 0:
+        return text + "no finite value: nothing to compare."
+    gap = abs(value - analysed) / analysed
+    verdict = "they agree to 1 %" if gap <= 0.01 else f"they do not agree to 1 % (they differ by {gap * 100:.3g} %)"
+    return text + f"{_time(analysed)}: {verdict}."
 
 
 def _time(seconds):
@@ -172,8 +253,11 @@ def _report(experiments, analyses, compared, bounds, probes, facts):
     def shared(key, fmt=str):
         return _shared(setup, key, fmt)
 
+    def analysed(run, method):
+        return analyses.set_index(["run", "observer_method"]).loc[(run, method), "max_stable_step"]
+
     def limit(run, method):
-        value = analyses.set_index(["run", "observer_method"]).loc[(run, method), "max_stable_step"]
+        value = analysed(run, method)
         if pd.isna(value):
             return f"beyond the scan ({_time(scan_hi)})"
         return f"below the scan ({_time(scan_lo)})" if value == 0 else _time(value)
@@ -181,10 +265,8 @@ def _report(experiments, analyses, compared, bounds, probes, facts):
     slowest = float(analyses.loc[analyses["run"] == C1, "slowest_eigenvalue"].iloc[0])
     time_constant = f", a time constant of {_time(-1 / slowest)}" if slowest < 0 else ""
     prop2 = experiments[experiments["controller"] == "SatPbc"]
-
-    def settled(i):
-        return (f"in {int(prop2[f'settling_time_l{i}'].notna().sum())}, with |final error| up to "
-                f"{prop2[f'final_error_l{i}'].abs().max():.2g} rad")
+    prop2_stops = {_time(setup[run]["stop_time"]) for run in prop2["run"] if run in setup}
+    prop2_stop = next(iter(prop2_stops)) if len(prop2_stops) == 1 else None
 
     initial = shared("initial_state", lambda x: "zero initial state" if not any(x) else f"initial state {_vector(x)}")
     stop_time = shared("stop_time", _time)
@@ -196,7 +278,7 @@ def _report(experiments, analyses, compared, bounds, probes, facts):
                                   values="spectral_radius", aggfunc="first")
     grid = per_step.copy().astype(object)
     for col in per_step.columns:
-        grid[col] = [f"{'converges' if c else 'does not'} (ρ = {r:.3f})" for c, r in zip(per_step[col], radius[col])]
+        grid[col] = [f"{'converges' if c else 'does not'} (ρ = {_radius(r)})" for c, r in zip(per_step[col], radius[col])]
     grid.columns = [f"{c} {m}" for c, m in grid.columns]
     grid.insert(0, "controller step [s]", grid.index)
     agree_all = bool(bounds["agree"].all() and compared["agree"].all() and (probes.empty or probes["agree"].all()))
@@ -219,11 +301,11 @@ i_max = {shared("i_max", _vector)} A.
 
 Errors are q_l(T) - q* [rad] at the end of the run (T = {stop_time}); IAE in rad s; currents in A;
 `h_zeta_max_increase` is the largest rise of H + H_c [J] (for Prop. 3, H_c adds Phi_sigma, which is
-not a Lyapunov function).
+not a Lyapunov function). Overshoot is in % of the step |q* - q_l(0)|; settling time in s, the first
+time after which |q_l - q*| stays within 2 % of the step (empty: not settled by the end of the run).
 
 Motor 1 is damped with D_m1 = {shared("D_m1", "{:.2g}".format)} N m s/rad, and C1's slowest closed-loop
-mode is {slowest:.2g}/s{time_constant}. After {stop_time}, of the {len(prop2)} Prop. 2 cases, link 1 has
-settled (a finite settling time) {settled(1)}, link 2 {settled(2)}.
+mode is {slowest:.2g}/s{time_constant}. {_settled(prop2, prop2_stop)}
 The nominal model has no stiction; the paper's experiments saw a steady-state error, which it
 attributes to friction not in the model.
 
@@ -262,11 +344,12 @@ spectral radius reaches 1 (`agree`). {probe_text}
 Prediction and observation agree on {int(compared['agree'].sum())} of {len(compared)} swept runs,
 on every limit{'' if probes.empty else ' and on every probe'}: **{'yes' if agree_all else 'NO'}**.
 
-A digital implementation runs the Euler observer. Its analysed limit is {limit(C1, "euler")} for C1;
-x_cm's explicit Euler update alone becomes unstable at
-h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = {_time(facts["x_cm_euler_limit"])}.
-For Prop. 3 (R_cm1 = {facts["R_cm1"][PROP3]:g} rad/(A s), against C1's {facts["R_cm1"][C1]:g}) it is
-{limit(PROP3, "euler")}. With RK4 sub-steps (the continuous law held over the step), only the hold of
+A digital implementation runs the Euler observer. Its analysed limit is {limit(C1, "euler")} for C1 and
+{limit(PROP3, "euler")} for Prop. 3. Each observer state's own explicit Euler update (its diagonal term d
+of the linearised law at the set point, alone) becomes unstable at h = 2 / |d|.
+{_euler_text("C1", facts["euler_limits"][C1], analysed(C1, "euler"))}
+{_euler_text("Prop. 3", facts["euler_limits"][PROP3], analysed(PROP3, "euler"))}
+With RK4 sub-steps (the continuous law held over the step), only the hold of
 the measurements degrades the loop, and the limits are {limit(C1, "rk4")} (C1) and
 {limit(PROP3, "rk4")} (Prop. 3). The radius is not monotonic in h, so the limit is the first crossing.
 
