@@ -1,14 +1,26 @@
 """report.md's prose: every number in it comes from the tables and facts it is given."""
 import math
 import re
+from types import SimpleNamespace
 
 import pandas as pd
+import pytest
 
 from orchestrator.experiments import paper, study
 
 #: Numbers the prose used to state as text, whatever the runs and the analysis found.
 OLD_PROSE = ("14.8 ms", "44 ms", "0.34 s", "0.61 s", "-0.043/s", "23 s", "8.4 N m s/rad", "(-1, 1)", "20 s",
              "1 ms", "0.75", "0.1 ms to 2 s", "1.1 x", "= 2 and")
+
+
+#: Law parameters whose smallest own Euler limit is x_cm1's: 2 / (20 (0.5 * 2 + 4)) = 20 ms (x_cl2 skipped: alpha_l2 = 0).
+X_CM_LIMITS = SimpleNamespace(R_cl1=10.0, alpha_l1=0.5, beta_l1=2.0, R_cl2=10.0, alpha_l2=0.0, beta_l2=1.0,
+                              R_cm1=20.0, alpha_m1=0.5, beta_m1=2.0, K_c1=4.0,
+                              R_cm2=1.0, alpha_m2=1.0, beta_m2=1.0, K_c2=1.0)
+#: Prop. 3's gains: x_cl1's 2 / (25 * 0.6 * 3) = 44.4 ms is the smallest (x_cm1 22.9 s, sigma 2 s).
+X_CL_LIMITS = SimpleNamespace(R_cl1=25.0, alpha_l1=0.6, beta_l1=3.0, R_cl2=40.0, alpha_l2=0.3, beta_l2=1.0,
+                              R_cm1=0.25, alpha_m1=0.25, beta_m1=1.0, K_c1=0.1,
+                              R_cm2=0.25, alpha_m2=0.6, beta_m2=1.0, K_c2=0.1, K_sigma1=1.0, K_sigma2=0.5)
 
 
 def _setup(**changes):
@@ -30,19 +42,20 @@ def _inputs():
     ])
     analyses = pd.DataFrame([
         dict(run=run, observer_method=method, slowest_eigenvalue=slowest, max_stable_step=limit)
-        for run, method, slowest, limit in [("paper_c1", "euler", -0.0217, 0.0123), ("paper_c1", "rk4", -0.0217, 0.271),
+        for run, method, slowest, limit in [("paper_c1", "euler", -0.0217, 0.0201), ("paper_c1", "rk4", -0.0217, 0.271),
                                             ("paper_int", "euler", -0.05, 0.0377), ("paper_int", "rk4", -0.05, None),
                                             ("pi_pbc", "-", -0.31, 0.0291)]])
     compared = pd.DataFrame([
         dict(run=f"s-00{i}", controller="SatPbc", observer_method="euler", step=step, spectral_radius=radius,
              predicted_stable=radius < 1, converging=radius < 1, activity_ratio=ratio, max_stable_step=0.0123)
-        for i, (step, radius, ratio) in enumerate([(0.003, 0.99, 0.1), (0.007, 1.2, 0.9)])])
+        for i, (step, radius, ratio) in enumerate([(0.003, 0.999957, 0.1), (0.007, 1.2, 0.9)])])
     compared["agree"] = compared["predicted_stable"] == compared["converging"]
     probes = pd.DataFrame([dict(controller="SatPbc", observer_method="rk4", step=0.4, spectral_radius=1.1,
                                 predicted_stable=False, converging=False, activity_ratio=0.9, agree=True)])
     facts = dict(setup={run: _setup() for run in ("paper_c1", "paper_c2", "paper_int")}
                  | {"pi_pbc": _setup(stop_time=12.5)},
-                 R_cm1={"paper_c1": 31.5, "paper_int": 0.47}, x_cm_euler_limit=0.0191, converging_ratio=0.62,
+                 euler_limits={"paper_c1": paper._euler_limits(X_CM_LIMITS), "paper_int": paper._euler_limits(X_CL_LIMITS)},
+                 converging_ratio=0.62,
                  scan=(0.0002, 3.5), probe_factor=1.37)
     return experiments, analyses, compared, study.limits(compared), probes, facts
 
@@ -62,19 +75,26 @@ def test_the_prose_states_the_values_it_is_given():
         "D_m1 = 3.2 N m s/rad",
         "slowest closed-loop mode is -0.022/s, a time constant of 46.1 s",
         # only the Prop. 2 (SatPbc) runs count: paper_int's larger errors do not
-        "of the 2 Prop. 2 cases, link 1 has settled (a finite settling time) in 1, with |final error| up to 0.53 rad,"
-        " link 2 in 2, with |final error| up to 0.00093 rad",
+        "After 7.5 s, link 1 has settled in 1 of the 2 Prop. 2 cases (|final error| up to 0.53 rad); link 2 has"
+        " settled in both (|final error| up to 0.00093 rad).",
+        "Overshoot is in % of the step |q* - q_l(0)|; settling time in s,",
         "on a log scan from 0.2 ms to 3.5 s",
         "Controller steps from 3 ms to 7 ms",
         "below 0.62 of the first half's",
         "probes the window at 1.37 x max_stable_step",
         "agree on 2 of 2 swept runs, on every limit and on every probe: **yes**",
-        "Its analysed limit is 12.3 ms for C1",
-        "h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = 19.1 ms",
-        "R_cm1 = 0.47 rad/(A s), against C1's 31.5) it is 37.7 ms",
+        "Its analysed limit is 20.1 ms for C1 and 37.7 ms for Prop. 3",
+        "For C1, the smallest of these is x_cm1's, h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = 20 ms"
+        " (others: x_cl1 200 ms, x_cm2 1 s), beside the analysed max_stable_step of 20.1 ms: they agree to 1 %.",
+        "For Prop. 3, the smallest of these is x_cl1's, h = 2 / (R_cl1 alpha_l1 beta_l1) = 44.4 ms"
+        " (others: x_cl2 167 ms, x_cm1 22.9 s, x_cm2 11.4 s, sigma1 2 s, sigma2 4 s), beside the analysed"
+        " max_stable_step of 37.7 ms: they do not agree to 1 % (they differ by 17.9 %).",
         "the limits are 271 ms (C1) and beyond the scan (3.5 s) (Prop. 3)",
     ]:
         assert text in prose
+    report = paper._report(*_inputs())  # the study grid is a table: not in the prose
+    assert "| converges (ρ = 0.99996) |" in report and "| does not (ρ = 1.200) |" in report
+    assert "ρ = 1.000" not in report
     for old in OLD_PROSE:
         assert not re.search(rf"(?<![\d.]){re.escape(old)}(?!\d)", prose), old
 
@@ -86,3 +106,58 @@ def test_the_verdict_follows_the_comparison():
     report = paper._report(experiments, analyses, compared, study.limits(compared), probes.iloc[:0], facts)
     assert "agree on 1 of 2 swept runs,\non every limit: **NO**" in report
     assert "No unstable window lies between grid points." in report
+
+
+def test_each_observer_state_has_its_own_euler_limit():
+    assert paper._euler_limits(X_CM_LIMITS) == [
+        ("x_cl1", "2 / (R_cl1 alpha_l1 beta_l1)", pytest.approx(0.2)),  # x_cl2: alpha_l2 = 0, no diagonal term
+        ("x_cm1", "2 / (R_cm1 (alpha_m1 beta_m1 + K_c1))", pytest.approx(0.02)),
+        ("x_cm2", "2 / (R_cm2 (alpha_m2 beta_m2 + K_c2))", pytest.approx(1.0))]
+    states = {state: value for state, _, value in paper._euler_limits(X_CL_LIMITS)}
+    assert states == pytest.approx({"x_cl1": 2 / 45, "x_cl2": 2 / 12, "x_cm1": 2 / 0.0875, "x_cm2": 2 / 0.175,
+                                    "sigma1": 2.0, "sigma2": 4.0})
+
+
+def test_the_euler_text_names_the_smallest_limit_and_compares_it():
+    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), 0.5).startswith(
+        "For C1, the smallest of these is x_cm1's, h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = 20 ms")
+    text = paper._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.0445)
+    assert "x_cl1's, h = 2 / (R_cl1 alpha_l1 beta_l1) = 44.4 ms" in text
+    assert text.endswith("max_stable_step of 44.5 ms: they agree to 1 %.")
+    assert "differ by 2.48 %" in paper._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.04337)
+    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), math.nan).endswith("no finite value: nothing to compare.")
+
+
+@pytest.mark.parametrize("radius, text", [(0.999957, "0.99996"), (0.9996, "0.9996"), (0.5, "0.500"), (1.0, "1.000"),
+                                          (1.00004, "1.000"), (1.2345, "1.234"), (0.9999999, "0.9999999"),
+                                          (1 - 2 ** -53, repr(1 - 2 ** -53))])
+def test_the_radius_is_printed_on_its_side_of_1(radius, text):
+    assert paper._radius(radius) == text
+    assert (float(text) < 1) == (radius < 1)
+
+
+def _cases(settled_l1, settled_l2, n=3):
+    return pd.DataFrame(dict(settling_time_l1=[1.0] * settled_l1 + [math.nan] * (n - settled_l1),
+                             settling_time_l2=[2.0] * settled_l2 + [math.nan] * (n - settled_l2),
+                             final_error_l1=[0.1, -0.46, 0.2][:n], final_error_l2=[0.0001, 0.00033, -0.0002][:n]))
+
+
+@pytest.mark.parametrize("l1, l2, sentence", [
+    (0, 3, "After 20 s, link 1 has not settled in any of the 3 Prop. 2 cases (|final error| up to 0.46 rad);"
+           " link 2 has settled in all 3 (|final error| up to 0.00033 rad)."),
+    (1, 0, "After 20 s, link 1 has settled in 1 of the 3 Prop. 2 cases (|final error| up to 0.46 rad);"
+           " link 2 has not settled in any of the 3 (|final error| up to 0.00033 rad)."),
+    (3, 2, "After 20 s, link 1 has settled in all 3 Prop. 2 cases (|final error| up to 0.46 rad);"
+           " link 2 has settled in 2 of the 3 (|final error| up to 0.00033 rad)."),
+])
+def test_the_settling_sentence_counts_the_cases(l1, l2, sentence):
+    assert paper._settled(_cases(l1, l2), "20 s") == sentence
+
+
+def test_the_settling_sentence_with_one_two_or_no_cases():
+    assert paper._settled(_cases(0, 1, n=1), "20 s") == (
+        "After 20 s, link 1 has not settled in the one Prop. 2 case (|final error| up to 0.1 rad);"
+        " link 2 has settled in the one Prop. 2 case (|final error| up to 0.0001 rad).")
+    assert paper._settled(_cases(0, 2, n=2), None).startswith(
+        "By the end of each run, link 1 has not settled in either of the 2 Prop. 2 cases")
+    assert paper._settled(_cases(0, 0, n=0), "20 s") == "No Prop. 2 case ran."

@@ -212,7 +212,7 @@ def _settled(prop2, stop_time):
         else:
             where = f"has settled in {k} of the {n}{cases}"
         clauses.append(f"link {i} {where} (|final error| up to {prop2[f'final_error_l{i}'].abs().max():.2g} rad)")
-    start = f"After {stop_time}" if stop_time else "By the end of its run"
+    start = f"After {stop_time}" if stop_time else "By the end of each run"
     return f"{start}, {clauses[0]}; {clauses[1]}."
 
 
