@@ -13,7 +13,8 @@ OLD_PROSE = ("14.8 ms", "44 ms", "0.34 s", "0.61 s", "-0.043/s", "23 s", "8.4 N 
              "1 ms", "0.75", "0.1 ms to 2 s", "1.1 x", "= 2 and")
 
 
-#: Law parameters whose smallest own Euler limit is x_cm1's: 2 / (20 (0.5 * 2 + 4)) = 20 ms (x_cl2 skipped: alpha_l2 = 0).
+#: Law parameters whose smallest own Euler limit is x_cm1's: 2 / (20 (0.5 * 2 + 4)) = 20 ms
+#: (x_cl2 has none: alpha_l2 = 0).
 X_CM_LIMITS = SimpleNamespace(R_cl1=10.0, alpha_l1=0.5, beta_l1=2.0, R_cl2=10.0, alpha_l2=0.0, beta_l2=1.0,
                               R_cm1=20.0, alpha_m1=0.5, beta_m1=2.0, K_c1=4.0,
                               R_cm2=1.0, alpha_m2=1.0, beta_m2=1.0, K_c2=1.0)
@@ -54,7 +55,8 @@ def _inputs():
                                 predicted_stable=False, converging=False, activity_ratio=0.9, agree=True)])
     facts = dict(setup={run: _setup() for run in ("paper_c1", "paper_c2", "paper_int")}
                  | {"pi_pbc": _setup(stop_time=12.5)},
-                 euler_limits={"paper_c1": paper._euler_limits(X_CM_LIMITS), "paper_int": paper._euler_limits(X_CL_LIMITS)},
+                 euler_limits={"paper_c1": paper._euler_limits(X_CM_LIMITS),
+                               "paper_int": paper._euler_limits(X_CL_LIMITS)},
                  converging_ratio=0.62,
                  scan=(0.0002, 3.5), probe_factor=1.37)
     return experiments, analyses, compared, study.limits(compared), probes, facts
@@ -125,7 +127,8 @@ def test_the_euler_text_names_the_smallest_limit_and_compares_it():
     assert "x_cl1's, h = 2 / (R_cl1 alpha_l1 beta_l1) = 44.4 ms" in text
     assert text.endswith("max_stable_step of 44.5 ms: they agree to 1 %.")
     assert "differ by 2.48 %" in paper._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.04337)
-    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), math.nan).endswith("no finite value: nothing to compare.")
+    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), math.nan).endswith(
+        "no finite value: nothing to compare.")
 
 
 @pytest.mark.parametrize("radius, text", [(0.999957, "0.99996"), (0.9996, "0.9996"), (0.5, "0.500"), (1.0, "1.000"),

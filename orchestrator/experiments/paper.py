@@ -167,7 +167,8 @@ def _euler_limits(P):
     def get(stem, i):
         return getattr(P, f"{stem}{i}")
 
-    out = [(f"x_cl{i}", f"2 / (R_cl{i} alpha_l{i} beta_l{i})", 2.0 / (get("R_cl", i) * get("alpha_l", i) * get("beta_l", i)))
+    out = [(f"x_cl{i}", f"2 / (R_cl{i} alpha_l{i} beta_l{i})",
+            2.0 / (get("R_cl", i) * get("alpha_l", i) * get("beta_l", i)))
            for i in (1, 2) if get("alpha_l", i) != 0]
     out += [(f"x_cm{i}", f"2 / (R_cm{i} (alpha_m{i} beta_m{i} + K_c{i}))",
              2.0 / (get("R_cm", i) * (get("alpha_m", i) * get("beta_m", i) + get("K_c", i)))) for i in (1, 2)]
@@ -278,7 +279,8 @@ def _report(experiments, analyses, compared, bounds, probes, facts):
                                   values="spectral_radius", aggfunc="first")
     grid = per_step.copy().astype(object)
     for col in per_step.columns:
-        grid[col] = [f"{'converges' if c else 'does not'} (ρ = {_radius(r)})" for c, r in zip(per_step[col], radius[col])]
+        grid[col] = [f"{'converges' if c else 'does not'} (ρ = {_radius(r)})"
+                     for c, r in zip(per_step[col], radius[col])]
     grid.columns = [f"{c} {m}" for c, m in grid.columns]
     grid.insert(0, "controller step [s]", grid.index)
     agree_all = bool(bounds["agree"].all() and compared["agree"].all() and (probes.empty or probes["agree"].all()))
