@@ -40,6 +40,10 @@ class Model:
     equations: types.ModuleType
     description: str
 
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"{self.name}: kind {self.kind!r} is not one of {', '.join(KINDS)}")
+
     @property
     def states(self):
         """Names of the model's internal states that it reports as outputs (a controller's x_c)."""

@@ -129,3 +129,14 @@ def test_every_command_rejects_bad_parameters_alike(tmp_path, capsys, fmu_dir, c
     assert f"{source}: {message}" in err
     assert "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_foreign_fmu_that_refuses_a_parameter_is_named_with_the_key(tmp_path, capsys, fmu_paths, fmu_dir):
+    foreign = tmp_path / "Foreign.fmu"
+    shutil.copy(fmu_paths["SatPbc"], foreign)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(ROOT / "scenarios" / "paper_c1.toml"), "--out", str(out), "--fmus", str(fmu_dir),
+                     "--set", f'controller.fmu="{foreign}"', "--set", "controller.parameters.K_c1=-1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "controller.fmu: Foreign.fmu refused the parameters (controller.parameters.K_c1)" in err
+    assert "K_c1 = -1.0 must be finite and > 0" in err and not out.exists()

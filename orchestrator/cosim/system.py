@@ -1,6 +1,7 @@
 """From resolved parameters to connected FMU instances: the plant and one controller."""
 import contextlib
 import dataclasses
+import re
 
 from ..fmu.build import build_all
 from .instance import FmuError, FmuInstance, remove_dead_unpacked
@@ -183,7 +184,17 @@ def open_system(resolved, fmu_dir="build/fmus"):
         _check_foreign_parameters(resolved, instances)
         _check_links(scenario, instances, links)
         for role in ROLES:
-            instances[role].initialize(resolved.component(role).values, scenario.start_time)
+            try:
+                instances[role].initialize(resolved.component(role).values, scenario.start_time)
+            except FmuError as error:
+                if resolved.component(role).model is not None:
+                    raise
+                # a foreign FMU checks its own parameters: point at the scenario keys that set them
+                given = resolved.component(role).values
+                named = [n for n in given if re.search(rf"\b{re.escape(n)}\b", str(error))]
+                keys = ", ".join(f"{role}.parameters.{n}" for n in named or given) or "its defaults"
+                raise ScenarioError([f"{scenario.source}: {role}.fmu: {paths[role].name} refused the parameters "
+                                     f"({keys}): {error}"]) from None
     except BaseException:
         _close(instances.values())
         raise
