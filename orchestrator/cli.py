@@ -64,7 +64,9 @@ def _analyze(args):
 
     result = analyze(_resolved(args))
     if args.json:
-        print(json.dumps(result, indent=2))
+        from .cosim.results import strict_json
+
+        print(json.dumps(strict_json(result), indent=2, allow_nan=False))  # strict, as the result files
         return
     print(f"{result['model']}: observer_method={result['observer_method']}, algorithm={result['algorithm']}, "
           f"delay_steps={result['delay_steps']}, controller step {result['controller_step']:g} s")

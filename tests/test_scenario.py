@@ -147,3 +147,14 @@ def test_a_bad_sweep_value_names_its_run(sweep, message):
     with pytest.raises(ScenarioError) as error:
         expand(validate(with_(sweep=sweep), "s.toml"))
     assert len(error.value.problems) == 1 and message in error.value.problems[0]
+
+
+@pytest.mark.parametrize("name", [".hidden", "-x", "a/b", "x y"])
+def test_a_name_that_would_make_odd_files_is_refused(name):
+    with pytest.raises(ScenarioError, match=r"name: may hold only letters, digits"):
+        validate({**BASE, "name": name}, "t.toml")
+
+
+def test_a_set_on_a_swept_key_is_refused():
+    with pytest.raises(ScenarioError, match=r"step_study.toml: --set controller.step: this key is swept"):
+        load(SCENARIOS / "step_study.toml", ["controller.step=0.1"])

@@ -256,8 +256,9 @@ def validate(raw, source="<scenario>"):
            "controller", "master", "connections", "sweep")
     raw = check.table(raw, "", top, required=("name", "stop_time", "plant", "controller"))
     name = check.string(raw, "name", "name", default="scenario")
-    if name and not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        check.problem("name", f"may hold only letters, digits, '_', '.', '-' (it names files), got {name!r}")
+    if name and not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
+        check.problem("name", f"may hold only letters, digits, '_', '.', '-', and not start with '.' or '-' "
+                              f"(it names files), got {name!r}")
     stop_time = check.number(raw, "stop_time", "stop_time")
     start_time = check.number(raw, "start_time", "start_time", default=0.0)
     if stop_time is not None and stop_time <= start_time:
