@@ -107,10 +107,13 @@ def _paper(args):
 def make_parser():
     parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
                                      "and its saturated PBCs as FMI 2.0 FMUs.")
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"flexcosim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def command(name, handler, help, scenario=False, out=None):
-        p = sub.add_parser(name, help=help)
+        p = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
         if scenario:
             p.add_argument("scenario", help="scenario TOML file")
             p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -160,3 +160,13 @@ def test_run_of_a_sweep_scenario_says_it_runs_the_base_only(tmp_path, fmu_dir, c
     assert code == 0 and "has a [sweep] table (controller.fmu, controller.parameters.observer_method, " \
                          "controller.step); this runs its base scenario only" in err
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["step_study.csv"]
+
+
+def test_version_and_subcommand_descriptions(capsys):
+    from orchestrator import __version__, cli
+
+    with pytest.raises(SystemExit) as done:
+        cli.main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"flexcosim {__version__}"
+    for name, sub in cli.make_parser()._subparsers._group_actions[0].choices.items():
+        assert sub.description and sub.description.endswith("."), name
