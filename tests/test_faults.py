@@ -246,3 +246,19 @@ def test_a_signal_reaching_the_workers_of_a_sweep_comes_back_as_an_interrupt(tmp
     assert process.returncode == 128 + signal.SIGTERM, err
     assert "interrupted" in err and "Traceback" not in err
     assert group_gone(process.pid, 5)
+
+
+@pytest.mark.parametrize("manifest", ["[1]", "null", "{not json", '{"name": 3}'])
+def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, fmu_dir, manifest):
+    from orchestrator.errors import FlexcosimError
+    from orchestrator.experiments import sweeps
+
+    out, study = tmp_path / "out", _tiny_sweep(tmp_path)
+    sweeps.sweep(study, out, fmu_dir, log=lambda line: None)
+    (out / "sweep.json").write_text(manifest)
+    with pytest.raises(FlexcosimError, match=r"holds the runs of another sweep made with other settings \(its "
+                                             r"sweep.json cannot be read\)"):
+        sweeps.sweep(study, out, fmu_dir, log=lambda line: None)
+    log = []
+    sweeps.sweep(study, out, fmu_dir, log=log.append, replace=True)
+    assert log[0].startswith("t: replaced 5 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"

@@ -400,7 +400,8 @@ def analyze(resolved, scan=True):
     """
     # The matrices are at most about 20 x 20: BLAS threads only add synchronisation, and they
     # oversubscribe the cores while sweep workers run (measured: 1.34 s against 0.64 s under load).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # overflow and invalid values raise, so that extreme parameters end in the message below, not a NaN
+    with threadpool_limits(limits=1, user_api="blas"), np.errstate(over="raise", invalid="raise", divide="raise"):
         try:
             return _analyze(resolved, scan)
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:  # extreme but finite values

@@ -150,13 +150,15 @@ def _resolve_component(scenario, role, problems):
             named = ", ".join(given) or "?"
             problems.append(f"{where}.{named}: {model.name} ({role}): these values are too large for the model's "
                             f"checks ({type(error).__name__}: {error})")
-    for name, value in values.items():  # an angle beyond the divergence limit: the run would diverge at once
-        cls, field = fields[name]
-        angle = name.endswith("_0") or name.startswith("q_ref")
-        if angle and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
-            problems.append(f"{where}.{name}: {model.name} ({role}): {name} = {value!r} rad is beyond "
-                            f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would "
-                            f"{'start' if name.endswith('_0') else 'end'} diverged")
+    for instance in groups.values():  # an angle beyond the divergence limit, given or default: it would diverge
+        for field in dataclasses.fields(instance):
+            name, value = field.name, getattr(instance, field.name)
+            angle = name.endswith("_0") or name.startswith("q_ref")
+            if angle and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
+                problems.append(f"{where}.{name}: {model.name} ({role}): {name} = {value!r} rad is beyond "
+                                f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would "
+                                f"{'start' if name.endswith('_0') else 'end'} diverged (raise the limit if "
+                                f"that is meant)")
     return ResolvedComponent(role, model, values, groups)
 
 

@@ -255,6 +255,15 @@ def _differences(old, new, prefix=""):
     return keys
 
 
+def _is_run(meta):
+    """True if ``meta`` is the JSON of a flexcosim run."""
+    try:
+        data = json.loads(meta.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and "spec_hash" in data
+
+
 def claim_folder(scenario, out_dir, replace=False, log=print):
     """Make ``out_dir`` the folder of this sweep: check what it was made from, and record it.
 
@@ -289,22 +298,27 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     identity = hashlib.sha256(json.dumps(scenario.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
     try:
         old = json.loads(manifest.read_text())
+        if not (isinstance(old, dict) and isinstance(old.get("name"), str)):
+            raise ValueError("not a sweep.json")
     except FileNotFoundError:
         old = None
     except (OSError, ValueError):
-        old = {"name": "?", "identity": "unreadable"}
+        old = {"name": "", "identity": "unreadable"}
     if old is not None and old.get("identity") != identity:
         why = (f"they differ in {', '.join(_differences(old['raw'], scenario.raw))}"
                if isinstance(old.get("raw"), dict) else "its sweep.json cannot be read")
         if not replace:
-            raise FlexcosimError(f"{out_dir} holds the runs of sweep {old.get('name')!r} made with other settings "
+            other = f"sweep {old['name']!r}" if old["name"] else "another sweep"
+            raise FlexcosimError(f"{out_dir} holds the runs of {other} made with other settings "
                                  f"({why}); run into a new folder with --out NEW_DIR, "
                                  f"or replace this one with --replace")
         name = old.get("name", "")
-        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json
+        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json;
+        # without a readable name, the runs are those whose JSON flexcosim wrote (it has a spec_hash)
         stale = [p for p in Path(out_dir).iterdir() if p.name in ("summary.csv", f"{name}_metrics.png")
-                 or (name and p.suffix in (".csv", ".json", ".png")
-                     and (p.stem == name or p.stem.startswith(f"{name}-")))]
+                 or (p.suffix in (".csv", ".json", ".png")
+                     and ((name and (p.stem == name or p.stem.startswith(f"{name}-")))
+                          or (not name and _is_run(p.with_suffix(".json")))))]
         for path in stale:
             path.unlink()
         log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
