@@ -140,19 +140,27 @@ _INTERRUPTED_LOOP = """
     other = []
     t, h = 0.0, 0.01
     print("ready", flush=True)
+    # SIGINT is blocked except inside the try's body, so that it never lands on the loop's own lines
+    # (outside the try, a KeyboardInterrupt would end this host: a race of the test, not of the FMUs)
+    mask = signal.pthread_sigmask
+    mask(signal.SIG_BLOCK, {signal.SIGINT})
     while True:
         try:
             if counts["fmu"] + counts["host"] + len(other) >= n:
                 break
+            mask(signal.SIG_UNBLOCK, {signal.SIGINT})
             ctrl.set(["q_l1", "q_l2", "q_m1", "q_m2"], plant.get(["q_l1", "q_l2", "q_m1", "q_m2"]))
             plant.set(["i_m1", "i_m2"], ctrl.get(["i_m1", "i_m2"]))
             plant.step(t, h)
             ctrl.step(t, h)
             t += h
+            mask(signal.SIG_BLOCK, {signal.SIGINT})
             continue
         except KeyboardInterrupt:  # it arrived in this script or in fmpy, outside the FMU
+            mask(signal.SIG_BLOCK, {signal.SIGINT})
             counts["host"] += 1
         except FmuError as error:  # the FMU caught it and refused the step
+            mask(signal.SIG_BLOCK, {signal.SIGINT})
             last = plant.messages[-1:] + ctrl.messages[-1:]
             if any(faults.INTERRUPTED in m for m in last):
                 counts["fmu"] += 1

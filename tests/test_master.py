@@ -148,11 +148,11 @@ def test_result_json_is_strict_and_lists_the_non_finite_values(cosim, tmp_path):
 
 
 def test_divergence_stops_the_run_and_keeps_labelled_results(cosim, tmp_path):
-    res = cosim(scenario(h_c=0.001, stop=5.0, divergence_limit=0.5))
-    assert res.diverged and "> 0.5 rad" in res.reason
+    res = cosim(scenario(h_c=0.001, stop=5.0, divergence_limit=1.05))
+    assert res.diverged and "> 1.05 rad" in res.reason
     assert res.table.time.iloc[-1] == pytest.approx(res.diverged_at)
     angles = res.table[Q].abs()
-    assert angles.iloc[-1].max() > 0.5 >= angles.iloc[:-1].max().max()
+    assert angles.iloc[-1].max() > 1.05 >= angles.iloc[:-1].max().max()
     assert res.status.startswith("diverged at t = ")
     back = results.read(results.write(res, tmp_path))
     assert back.diverged and back.diverged_at == res.diverged_at and back.reason == res.reason
