@@ -6,6 +6,7 @@ exit 128 + signal with "interrupted", no file at a final name that could be
 taken for a result, workers gone within 5 s, and a rerun that completes the
 sweep with exactly the summary of a clean one.
 """
+import concurrent.futures
 import json
 import os
 import signal
@@ -19,9 +20,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 C1 = ROOT / "scenarios" / "paper_c1.toml"
-# 8 short runs: two controllers x two observers x two steps, 3 s each
+# 8 short runs: two controllers x two observers x two steps, 2 s each
 SWEEP = """name = "small"
-stop_time = 3.0
+stop_time = 2.0
 output_interval = 0.01
 [plant]
 fmu = "FlexJointPlant"
@@ -137,7 +138,9 @@ def test_a_killed_sweep_takes_its_workers_with_it(tmp_path, fmu_dir, study):
     assert group_gone(process.pid, 5), "orphaned workers"
 
 
-# Resume trusts only what it can check: run in-process, on the tiny sweep of tests/test_sweep.py's kind.
+# Resume trusts only what it can check: run in-process, on the tiny sweep of tests/test_sweep.py's kind,
+# through the executor seam on a thread (no worker processes to start: what is tested is the folder).
+THREADS = concurrent.futures.ThreadPoolExecutor(max_workers=1)
 def _tiny_sweep(tmp_path, **sets):
     from conftest import scenario
     from orchestrator.cosim.scenario import validate
@@ -151,11 +154,11 @@ def test_a_truncated_or_foreign_csv_is_not_taken_as_finished(tmp_path, fmu_dir):
     from orchestrator.experiments import sweeps
 
     study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
-    clean = sweeps.sweep(study, out, fmu_dir, log=log.append)
+    clean = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
     text = (out / "t-000.csv").read_text()
     (out / "t-000.csv").write_text(text[: len(text) // 2])  # cut short outside flexcosim
     (out / "t-001.csv").write_text(text)  # another run's table under this run's name
-    again = sweeps.sweep(study, out, fmu_dir, log=log.append)
+    again = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
     assert log[-1] == "t: 2 runs, 0 already finished, 2 to run"
     pd.testing.assert_frame_equal(again, clean)
 
@@ -165,16 +168,16 @@ def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, c
     from orchestrator.experiments import sweeps
 
     out = tmp_path / "out"
-    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, log=lambda line: None)
+    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=THREADS, log=lambda line: None)
     before = sorted(p.name for p in out.iterdir())
     other = _tiny_sweep(tmp_path, delay_steps=1)
     with pytest.raises(FlexcosimError, match=r"holds the runs of sweep 't' made with other settings \(they differ "
                                              r"in master.delay_steps\); run into a new folder with --out NEW_DIR, "
                                              r"or replace this one with --replace"):
-        sweeps.sweep(other, out, fmu_dir, log=lambda line: None)
+        sweeps.sweep(other, out, fmu_dir, executor=THREADS, log=lambda line: None)
     assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
     log = []
-    summary = sweeps.sweep(other, out, fmu_dir, log=log.append, replace=True)
+    summary = sweeps.sweep(other, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
     # its two runs (CSV, JSON), summary.csv and t_metrics.png; sweep.json is rewritten
     assert log[0] == f"t: replaced 6 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
     assert len(summary) == 2
@@ -196,7 +199,7 @@ def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu
     live_part = out / f".t-001.csv.{os.getpid()}-0a1b2c3d.part"  # another writer, still at work
     live_part.write_text("being written")
     unpacked = Path(tempfile.mkdtemp(prefix=f"flexcosim-fmu-{pid}-SatPbc-"))
-    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, log=lambda line: None)
+    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=THREADS, log=lambda line: None)
     assert not stale_part.exists() and live_part.exists()
     assert not unpacked.exists() and remove_dead_unpacked() == []
 
@@ -254,11 +257,11 @@ def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, 
     from orchestrator.experiments import sweeps
 
     out, study = tmp_path / "out", _tiny_sweep(tmp_path)
-    sweeps.sweep(study, out, fmu_dir, log=lambda line: None)
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=lambda line: None)
     (out / "sweep.json").write_text(manifest)
     with pytest.raises(FlexcosimError, match=r"holds the runs of another sweep made with other settings \(its "
                                              r"sweep.json cannot be read\)"):
-        sweeps.sweep(study, out, fmu_dir, log=lambda line: None)
+        sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=lambda line: None)
     log = []
-    sweeps.sweep(study, out, fmu_dir, log=log.append, replace=True)
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
     assert log[0].startswith("t: replaced 5 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
