@@ -19,8 +19,8 @@ from pathlib import Path
 from fmus.controller import sat_pbc
 from fmus.numerics import dopri5_integrate, rk4_integrate
 from fmus.plant import flexjoint
-from orchestrator.registry import controller_law
 from orchestrator.analysis.reference import simulate
+from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,10 +39,10 @@ def cli_run():
     return total, loop
 
 
-def in_process(scenario):
+def in_process(resolved):
     """Gauss-Seidel at 1 ms on the plain equation functions: no FMI, no ctypes."""
-    P = flexjoint.PlantParameters()
-    _, law_P = controller_law(scenario)
+    scenario = resolved.scenario
+    P, law_P = resolved.plant_parameters, resolved.law_parameters
     h, steps = scenario.controller.step, int(round(scenario.stop_time / scenario.controller.step))
     x, x_c, h_next = [0.0] * 8, [0.0] * 4, h
     started = time.perf_counter()
@@ -54,29 +54,31 @@ def in_process(scenario):
     return time.perf_counter() - started
 
 
-def libcosim(scenario):
+def libcosim(resolved):
     from orchestrator.interop import export, osp_run
 
+    scenario = resolved.scenario
     with tempfile.TemporaryDirectory() as out:
-        xml = export.osp(scenario, out, ROOT / "build" / "fmus")
+        xml = export.osp(resolved, out, ROOT / "build" / "fmus")
         started = time.perf_counter()
         osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": ["q_l1", "q_l2", "q_m1", "q_m2"]})
         return time.perf_counter() - started
 
 
-def reference(scenario):
-    _, law_P = controller_law(scenario)
+def reference(resolved):
     started = time.perf_counter()
-    simulate(sat_pbc, law_P, flexjoint.PlantParameters(), scenario.stop_time, output_step=1e-3)
+    simulate(sat_pbc, resolved.law_parameters, resolved.plant_parameters, resolved.scenario.stop_time,
+             output_step=1e-3)
     return time.perf_counter() - started
 
 
 def main():
-    scenario = load(SCENARIO)
+    resolved = resolve(load(SCENARIO))
+    scenario = resolved.scenario
     total, loop = cli_run()
-    floor = in_process(scenario)
-    ref = reference(scenario)
-    cosim = libcosim(scenario)
+    floor = in_process(resolved)
+    ref = reference(resolved)
+    cosim = libcosim(resolved)
     rows = [("flexcosim run (whole command)", total), ("flexcosim master loop (FMI, fmpy)", loop),
             ("equations in-process, no FMI", floor), ("monolithic scipy reference", ref),
             ("libcosimpy, exported OSP system", cosim)]

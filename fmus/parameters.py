@@ -23,9 +23,14 @@ class ParameterError(ValueError):
         return type(self), (str(self), self.names)
 
 
-def param(default, unit, description):
-    """Declare a Real parameter field with its unit and description."""
-    return dataclasses.field(default=default, metadata={"unit": unit, "description": description})
+def param(default, unit, description, robot_angle=None):
+    """Declare a Real parameter field with its unit and description.
+
+    ``robot_angle`` marks an angle of the robot itself, ``"initial"`` or ``"set point"``: the master's
+    ``divergence_limit`` bounds it.
+    """
+    return dataclasses.field(default=default, metadata={"unit": unit, "description": description,
+                                                        "robot_angle": robot_angle})
 
 
 def choice(default, choices, description):

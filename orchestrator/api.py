@@ -33,7 +33,8 @@ def load(path, overrides=None):
     from .cosim.scenario import load as load_file
 
     scenario = load_file(path)
-    scenario = override(scenario, overrides) if overrides else scenario
+    if overrides:
+        return override(scenario, overrides)  # validates and resolves the result
     resolve(scenario)
     return scenario
 

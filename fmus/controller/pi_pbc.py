@@ -40,8 +40,8 @@ class Parameters:
     K_Pl2: float = param(0.2, "A.s/rad", "Link 2 velocity gain K_Pl")
     K_I1: float = param(3.0, "A/rad", "Motor 1 position gain K_I")
     K_I2: float = param(1.0, "A/rad", "Motor 2 position gain K_I")
-    q_ref1: float = param(-1.0, "rad", "Set point q_* of link 1")
-    q_ref2: float = param(1.0, "rad", "Set point q_* of link 2")
+    q_ref1: float = param(-1.0, "rad", "Set point q_* of link 1", robot_angle="set point")
+    q_ref2: float = param(1.0, "rad", "Set point q_* of link 2", robot_angle="set point")
 
     def __post_init__(self):
         require(self, ("K_Pm1", "K_Pm2", "K_I1", "K_I2"))

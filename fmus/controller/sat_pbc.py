@@ -44,8 +44,8 @@ CASES = {"C1": (0.8, 0.4), "C2": (0.2, 1.0), "C3": (0.0, 1.2)}
 class Parameters:
     """Set point and gains of Prop. 2."""
 
-    q_ref1: float = param(-1.0, "rad", "Set point q_* of link 1")
-    q_ref2: float = param(1.0, "rad", "Set point q_* of link 2")
+    q_ref1: float = param(-1.0, "rad", "Set point q_* of link 1", robot_angle="set point")
+    q_ref2: float = param(1.0, "rad", "Set point q_* of link 2", robot_angle="set point")
     alpha_l1: float = param(0.8, "A", "Link 1 saturation level alpha_l (>= 0)")
     alpha_l2: float = param(0.8, "A", "Link 2 saturation level alpha_l (>= 0)")
     alpha_m1: float = param(0.4, "A", "Motor 1 saturation level alpha_m (>= 0)")

@@ -80,10 +80,10 @@ class PlantParameters:
 class InitialState:
     """Initial angles and rates of the robot (default: at rest at zero)."""
 
-    q_l1_0: float = param(0.0, "rad", "Initial value of q_l1")
-    q_l2_0: float = param(0.0, "rad", "Initial value of q_l2")
-    q_m1_0: float = param(0.0, "rad", "Initial value of q_m1")
-    q_m2_0: float = param(0.0, "rad", "Initial value of q_m2")
+    q_l1_0: float = param(0.0, "rad", "Initial value of q_l1", robot_angle="initial")
+    q_l2_0: float = param(0.0, "rad", "Initial value of q_l2", robot_angle="initial")
+    q_m1_0: float = param(0.0, "rad", "Initial value of q_m1", robot_angle="initial")
+    q_m2_0: float = param(0.0, "rad", "Initial value of q_m2", robot_angle="initial")
     dq_l1_0: float = param(0.0, "rad/s", "Initial value of dq_l1")
     dq_l2_0: float = param(0.0, "rad/s", "Initial value of dq_l2")
     dq_m1_0: float = param(0.0, "rad/s", "Initial value of dq_m1")

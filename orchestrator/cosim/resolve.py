@@ -153,11 +153,11 @@ def _resolve_component(scenario, role, problems):
     for instance in groups.values():  # an angle beyond the divergence limit, given or default: it would diverge
         for field in dataclasses.fields(instance):
             name, value = field.name, getattr(instance, field.name)
-            angle = name.endswith("_0") or name.startswith("q_ref")
-            if angle and field.metadata["unit"] == "rad" and not abs(value) <= scenario.divergence_limit:
+            angle = field.metadata.get("robot_angle")
+            if angle and not abs(value) <= scenario.divergence_limit:
                 problems.append(f"{where}.{name}: {model.name} ({role}): {name} = {value!r} rad is beyond "
                                 f"master.divergence_limit = {scenario.divergence_limit:g} rad: the run would "
-                                f"{'start' if name.endswith('_0') else 'end'} diverged (raise the limit if "
+                                f"{'start' if angle == 'initial' else 'end'} diverged (raise the limit if "
                                 f"that is meant)")
     return ResolvedComponent(role, model, values, groups)
 
