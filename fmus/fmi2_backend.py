@@ -52,11 +52,28 @@ def step_done(slave, current_time, step_size):
     return {}
 
 
-def model_description(slave, units, to_xml):
-    """``to_xml()`` with a ``UnitDefinitions`` element for ``units`` (pythonfmu 0.7 writes none)."""
+def model_description(slave, units, feedthrough, to_xml):
+    """``to_xml()`` with a ``UnitDefinitions`` element for ``units`` and the outputs' ``dependencies``.
+
+    pythonfmu 0.7 writes neither, and an output without ``dependencies`` depends on every input.
+    ``feedthrough`` maps each output name to the input names it depends on at the same instant;
+    FMI 2.0 names them by their 1-based index in ModelVariables. pythonfmu writes no InitialUnknowns
+    (every output is ``initial=exact``, so none is an initial unknown), so only the Outputs carry them.
+    """
     root = to_xml()
     definitions = Element("UnitDefinitions")
     for unit in units:
         SubElement(definitions, "Unit", attrib={"name": unit})
     root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
+    index = {v.get("name"): k for k, v in enumerate(root.find("ModelVariables"), start=1)}
+    name = {k: n for n, k in index.items()}
+    for unknown in root.iterfind("ModelStructure/Outputs/Unknown"):
+        _set_dependencies(unknown, [index[i] for i in feedthrough[name[int(unknown.get("index"))]]])
     return root
+
+
+def _set_dependencies(unknown, indices):
+    """Write ``dependencies`` in ascending order (as FMI 2.0 asks) and, for a non-empty list, its kinds."""
+    unknown.set("dependencies", " ".join(map(str, sorted(indices))))
+    if indices:  # one kind per dependency; "dependent": no particular structure
+        unknown.set("dependenciesKind", " ".join(["dependent"] * len(indices)))

@@ -47,7 +47,27 @@ def step_done(slave, current_time, step_size):
     return {"time": current_time + step_size}
 
 
-def model_description(slave, units, to_xml):
-    """``to_xml()`` after registering ``units`` (pythonfmu3 writes UnitDefinitions itself)."""
+def model_description(slave, units, feedthrough, to_xml):
+    """``to_xml()`` after registering ``units``, with the outputs' ``dependencies``.
+
+    pythonfmu3 writes UnitDefinitions itself, but no ``dependencies``, and an output without them
+    depends on every known. ``feedthrough`` maps each output name to the input names it depends on
+    at the same instant; FMI 3.0 names them by value reference. Of the other knowns, no output reads
+    ``time``, and fixed parameters cannot change after initialisation, so none is listed (as the
+    Reference FMUs do). pythonfmu3 writes an InitialUnknown only for an output that is not
+    ``initial=exact``: ours are all exact.
+    """
     slave.register_units([Unit(name) for name in units])
-    return to_xml()
+    root = to_xml()
+    reference = {v.get("name"): int(v.get("valueReference")) for v in root.find("ModelVariables")}
+    name = {vr: n for n, vr in reference.items()}
+    for output in root.iterfind("ModelStructure/Output"):
+        _set_dependencies(output, [reference[i] for i in feedthrough[name[int(output.get("valueReference"))]]])
+    return root
+
+
+def _set_dependencies(output, references):
+    """Write ``dependencies`` (ascending) and, for a non-empty list, its kinds."""
+    output.set("dependencies", " ".join(map(str, sorted(references))))
+    if references:  # one kind per dependency; "dependent": no particular structure
+        output.set("dependenciesKind", " ".join(["dependent"] * len(references)))

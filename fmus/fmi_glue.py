@@ -54,6 +54,7 @@ from . import fmi_backend as fmi
 from . import runtime_state
 from .controller import interface
 from .numerics import euler_step, rk4_integrate
+from .signals import checked_feedthrough
 
 Causality, Status = fmi.Causality, fmi.Status
 
@@ -68,6 +69,9 @@ class GlueSlave(fmi.Slave):
 
     author = "flexcosim"
     license = "MIT"
+    #: Output name -> the input names it depends on at the same instant, as the equations declare it (set
+    #: by each FMU class); the model description's ``dependencies``. The build refuses one that misses an output.
+    feedthrough: dict
     _serialized = (None, b"")  # the last (state, bytes) of _fmu_state_to_bytes: its two calls must agree
 
     def __init__(self, **kwargs):
@@ -340,7 +344,10 @@ class GlueSlave(fmi.Slave):
                                         f" ({type(error).__name__}: {error})"}
 
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
-        return fmi.model_description(self, self._units, lambda: super(GlueSlave, self).to_xml(model_options))
+        inputs = [v.name for v in self.vars.values() if v.causality == Causality.input]
+        feedthrough = checked_feedthrough(self.feedthrough, inputs, self._output_names)
+        return fmi.model_description(self, self._units, feedthrough,
+                                     lambda: super(GlueSlave, self).to_xml(model_options))
 
 
 def _guarded_getter(name, fallback):
@@ -491,6 +498,7 @@ class ControllerSlave(GlueSlave):
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes.append("x_c")
         self.declare_signals(interface.output_signals(law), Causality.output)
+        self.feedthrough = interface.feedthrough(law)
 
     def measurements(self):
         return [getattr(self, name) for name in self.law.INPUTS]

@@ -55,3 +55,37 @@ def true(signals):
 def state(name, unit):
     """A controller state reported as an output."""
     return Signal(name, unit, f"Controller state {name}")
+
+
+def checked_feedthrough(feedthrough, inputs, outputs):
+    """A model's direct-feedthrough declaration, checked against its interface and put in its order.
+
+    Parameters
+    ----------
+    feedthrough : mapping
+        Output name -> the names of the inputs that output depends on at the same instant, without
+        a step (empty: on none), as an equation module declares it.
+    inputs, outputs : sequence of str
+        The model's input and output names, in the order of declaration.
+
+    Returns
+    -------
+    dict
+        Output name -> tuple of input names, in the orders of ``outputs`` and ``inputs``.
+
+    Raises
+    ------
+    ValueError
+        The declaration misses an output, names one that is not an output, or names a dependency
+        that is not an input (a missing output would read as "depends on every input" in FMI).
+    """
+    missing, extra = [o for o in outputs if o not in feedthrough], [o for o in feedthrough if o not in outputs]
+    if missing or extra:
+        raise ValueError(f"a feedthrough declaration names every output once: missing {missing}, not outputs {extra}")
+    checked = {}
+    for name in outputs:
+        wrong = [i for i in feedthrough[name] if i not in inputs]
+        if wrong:
+            raise ValueError(f"output {name} is declared to depend on {wrong}, which are not inputs")
+        checked[name] = tuple(i for i in inputs if i in feedthrough[name])
+    return checked

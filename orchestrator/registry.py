@@ -9,6 +9,7 @@ experiments all read this table; nothing else lists models.
 import dataclasses
 import types
 
+from fmus import signals
 from fmus.controller import interface, pi_pbc, sat_int_pbc, sat_pbc
 from fmus.plant import flexjoint
 from fmus.sensor import encoder
@@ -57,11 +58,31 @@ class Model:
         return self.equations.FMU_PARAMETERS
 
     @property
+    def input_signals(self):
+        """The FMU's inputs as :class:`fmus.signals.Signal`, in the order it declares them."""
+        if self.kind == "controller":
+            return self.equations.INPUT_SIGNALS
+        return self.equations.INPUTS
+
+    @property
     def output_signals(self):
         """The FMU's outputs as :class:`fmus.signals.Signal`, in the order it declares them."""
         if self.kind == "controller":
             return interface.output_signals(self.equations)
         return self.equations.OUTPUTS
+
+    @property
+    def feedthrough(self):
+        """Direct feedthrough: output name -> tuple of the input names it depends on at the same instant.
+
+        The equations module's ``FEEDTHROUGH`` (a controller's through
+        :func:`fmus.controller.interface.feedthrough`), checked to name every output, in declaration
+        order; an empty tuple: the output changes only in a step. The FMUs write it into their model
+        description as ``dependencies``.
+        """
+        declared = interface.feedthrough(self.equations) if self.kind == "controller" else self.equations.FEEDTHROUGH
+        inputs, outputs = signals.names(self.input_signals), signals.names(self.output_signals)
+        return signals.checked_feedthrough(declared, inputs, outputs)
 
     @property
     def stateless(self):

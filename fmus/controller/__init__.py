@@ -11,6 +11,8 @@ reference simulator and the linear analysis use:
 - ``control(P, x_c, y)``: the current command ``(i_m1, i_m2)`` [A];
 - ``state_derivative(P, x_c, y)``: ``dx_c/dt`` (list, may be empty);
 - ``storage(P, x_c, y)``: H_c, the controller's part of the closed-loop storage;
+- ``FEEDTHROUGH``: for ``i_m1``, ``i_m2`` and ``H_c``, the names of the inputs that
+  ``control`` and ``storage`` read (direct feedthrough);
 - ``gain_conditions(P, plant)``: the proposition's conditions as margins.
 
 :mod:`fmus.controller.interface` assembles the output vector from these and

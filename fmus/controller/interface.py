@@ -2,8 +2,9 @@
 
 A law module (``pi_pbc``, ``sat_pbc``, ``sat_int_pbc``) gives the equations;
 this module assembles the controller's output vector from them once, for the
-FMU glue and for the references alike, and declares the options of the
-observer that advances the states over a communication step.
+FMU glue and for the references alike, with its direct feedthrough, and
+declares the options of the observer that advances the states over a
+communication step.
 """
 import dataclasses
 
@@ -39,6 +40,15 @@ def options(law):
 def fmu_parameters(law):
     """The controller FMU's parameter classes, in the order it declares them: the law's, then the options."""
     return (law.Parameters,) + options(law)
+
+
+def feedthrough(law):
+    """Direct feedthrough of every output of :func:`output_signals`: name -> the inputs it depends on at once.
+
+    The commands and H_c as the law's ``FEEDTHROUGH`` declares; a state output is the state itself,
+    which only a step changes, so it depends on no input.
+    """
+    return {**dict.fromkeys(law.STATES, ()), **law.FEEDTHROUGH}
 
 
 def outputs(law, P, x_c, y):

@@ -28,6 +28,10 @@ from ..signals import ANGLES, RATES, measured, names
 INPUT_SIGNALS = measured(ANGLES + RATES)
 STATE_SIGNALS = ()
 INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
+#: Direct feedthrough of :func:`control` and :func:`storage`: the inputs each output depends on at the same
+#: instant. The gains are diagonal, so u_i reads joint i's motor angle and both its rates; H_c reads the
+#: motor angles. No output reads the link angles.
+FEEDTHROUGH = {"i_m1": ("q_m1", "dq_l1", "dq_m1"), "i_m2": ("q_m2", "dq_l2", "dq_m2"), "H_c": ("q_m1", "q_m2")}
 
 
 @dataclasses.dataclass(frozen=True)

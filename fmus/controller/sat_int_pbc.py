@@ -34,6 +34,8 @@ from . import sat_pbc, saturation
 INPUT_SIGNALS = sat_pbc.INPUT_SIGNALS
 STATE_SIGNALS = sat_pbc.STATE_SIGNALS + (state("sigma1", ""), state("sigma2", ""))  # sigma has no unit
 INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
+#: Direct feedthrough as in Prop. 2: the sigma terms of :func:`control` and :func:`storage` read the state alone.
+FEEDTHROUGH = sat_pbc.FEEDTHROUGH
 
 
 @dataclasses.dataclass(frozen=True)

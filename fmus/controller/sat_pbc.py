@@ -35,6 +35,9 @@ from . import saturation
 INPUT_SIGNALS = measured(ANGLES)
 STATE_SIGNALS = tuple(state(name, "rad") for name in ("x_cl1", "x_cl2", "x_cm1", "x_cm2"))
 INPUTS, STATES = names(INPUT_SIGNALS), names(STATE_SIGNALS)
+#: Direct feedthrough of :func:`control` and :func:`storage`: the inputs each output depends on at the same
+#: instant. u_i reads joint i's angles (through z_l_i and z_m_i), H_c all four.
+FEEDTHROUGH = {"i_m1": ("q_l1", "q_m1"), "i_m2": ("q_l2", "q_m2"), "H_c": INPUTS}
 
 #: Table ``acase``: (alpha_l_i, alpha_m_i) for both joints.
 CASES = {"C1": (0.8, 0.4), "C2": (0.2, 1.0), "C3": (0.0, 1.2)}

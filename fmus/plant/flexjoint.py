@@ -29,7 +29,7 @@ import math
 
 from ..numerics import Tolerances
 from ..parameters import ParameterError, describe, pair, param, require, require_finite
-from ..signals import ANGLES, COMMANDS, RATES, Signal
+from ..signals import ANGLES, COMMANDS, RATES, Signal, names
 
 STATE_NAMES = ("q_l1", "q_l2", "q_m1", "q_m2", "p_l1", "p_l2", "p_m1", "p_m2")
 
@@ -42,6 +42,11 @@ OUTPUTS = MEASURED + (
     Signal("tau_2", "N.m", "Torque applied by motor 2"),
     Signal("fault", "1", "1 from the first step with a non-finite current command (that motor off, tau = 0), else 0"),
 )
+#: Direct feedthrough of :func:`outputs`: output name -> the inputs it depends on at the same instant,
+#: without a step. The measured signals and H follow the state alone; tau_i follows its own command, and
+#: ``fault`` both commands (it is 1 while either is not finite, before a step latches it).
+FEEDTHROUGH = {**dict.fromkeys(names(MEASURED), ()), "H": (), "tau_1": ("i_m1",), "tau_2": ("i_m2",),
+               "fault": names(INPUTS)}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,6 +6,7 @@ from . import flexjoint
 
 class FlexJointPlant(GlueSlave):
     description = "Two-link planar robot with flexible joints (Quanser), port-Hamiltonian model"
+    feedthrough = flexjoint.FEEDTHROUGH
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

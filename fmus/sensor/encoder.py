@@ -58,6 +58,9 @@ INPUTS = true(ANGLES)
 OUTPUTS = tuple(Signal(s.name, s.unit, f"{s.description}, as the encoder measures it from {t.name}")
                 for s, t in zip(ANGLES, INPUTS))
 CHANNELS = names(ANGLES)
+#: Direct feedthrough of :func:`outputs`: each measured angle depends at the same instant on its own
+#: channel's true angle alone (until the first step, q_start is that input too).
+FEEDTHROUGH = {out.name: (true_angle.name,) for out, true_angle in zip(OUTPUTS, INPUTS)}
 #: The parameter names of each kind, in channel order.
 COUNTS = tuple(f"counts_{c}" for c in CHANNELS)
 NOISE_STDS = tuple(f"noise_std_{c}" for c in CHANNELS)

@@ -16,6 +16,7 @@ from . import encoder
 
 class Encoder(GlueSlave):
     description = "Incremental encoders of the four angles: quantisation, Gaussian noise, offset"
+    feedthrough = encoder.FEEDTHROUGH
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
