@@ -8,9 +8,12 @@
 3. Controller as its FMU discretises itself: ``euler`` gives
    A_d = I + h A_c, B_d = h B_c; ``rk4`` gives the exact map of n RK4 sub-steps
    of length h/n <= max_step, A_d = R^n, B_d = (I + R + ... + R^{n-1}) S.
-4. One sample of the loop, as the master runs it (see :mod:`orchestrator.master`):
+4. One sample of the loop, as the master runs it (see :mod:`orchestrator.cosim.master`):
    u_k = C_c x_c + D_c y_c with y_c = y_k (gauss-seidel) or y_{k-1} (jacobi,
    an extra state), applied after ``delay_steps`` samples (extra states).
+   :func:`sampled_loop` also takes a computation delay (u_k takes effect a
+   fraction d of a step late) and a measurement delay; steps 2 to 4 live in
+   :mod:`orchestrator.analysis.sampled_loop`, and are importable from here.
 5. Stable when the spectral radius is below 1. It is scanned on a log grid of
    h (it need not be monotonic in h) and the first crossing is bisected.
 
@@ -18,10 +21,7 @@ Controller states that nothing drives and that drive nothing (x_cl when
 alpha_l = 0) have an eigenvalue at exactly 0 (1 after sampling) for every h;
 they are reported as ``decoupled_states`` and left out of the verdicts.
 """
-import math
-
 import numpy as np
-from scipy.linalg import expm
 from threadpoolctl import threadpool_limits
 
 from fmus.controller.interface import ObserverOptions
@@ -31,6 +31,7 @@ from .. import registry
 from ..cosim.scenario import ScenarioError
 from . import linearization
 from .reference import measurements
+from .sampled_loop import controller_map, sampled_loop, split_zoh, zoh  # noqa: F401  (importable from here)
 
 SCAN = (1e-4, 2.0, 400)  # smallest, largest controller step [s], grid points
 
@@ -182,140 +183,6 @@ def continuous_loop(plant, controller):
     """
     (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
     return np.block([[A_p + B_p @ D_c @ C_p, B_p @ C_c], [B_c @ C_p, A_c]])
-
-
-def zoh(A, B, h):
-    """``(Phi, Gamma)``: exact discretisation of dx/dt = A x + B u with u held over h.
-
-    x(t + h) = Phi x(t) + Gamma u(t), from the matrix exponential of
-    ``[[A, B], [0, 0]] h``.
-
-    Parameters
-    ----------
-    A : numpy.ndarray
-        State matrix, shape ``(n, n)``.
-    B : numpy.ndarray
-        Input matrix, shape ``(n, m)``.
-    h : float
-        Hold interval [s].
-
-    Returns
-    -------
-    Phi : numpy.ndarray
-        exp(A h), shape ``(n, n)``.
-    Gamma : numpy.ndarray
-        (integral of exp(A s) ds over [0, h]) B, shape ``(n, m)``.
-    """
-    n, m = B.shape
-    E = expm(np.block([[A, B], [np.zeros((m, n + m))]]) * h)
-    return E[:n, :n], E[:n, n:]
-
-
-def controller_map(A_c, B_c, h, method, max_step):
-    """``(A_d, B_d)`` of one controller step of length h, as the FMU computes it.
-
-    x_c(t + h) = A_d x_c(t) + B_d y with y held over the step: one explicit
-    Euler update, or n = ceil(h / max_step) RK4 sub-steps of length h/n.
-
-    Parameters
-    ----------
-    A_c : numpy.ndarray
-        Controller state matrix, shape ``(n_c, n_c)``.
-    B_c : numpy.ndarray
-        Controller input matrix, shape ``(n_c, n_y)``.
-    h : float
-        Controller step [s].
-    method : {"rk4", "euler"}
-        The FMU's ``observer_method``; any value but ``"euler"`` is taken as
-        ``"rk4"``.
-    max_step : float
-        Longest RK4 sub-step [s]; unused by ``"euler"``.
-
-    Returns
-    -------
-    A_d : numpy.ndarray
-        Shape ``(n_c, n_c)``: I + h A_c (euler) or R^n (rk4).
-    B_d : numpy.ndarray
-        Shape ``(n_c, n_y)``: h B_c (euler) or (I + R + ... + R^{n-1}) S (rk4).
-    """
-    n = A_c.shape[0]
-    I = np.eye(n)
-    if method == "euler":
-        return I + h * A_c, h * B_c
-    steps = max(1, math.ceil(h / max_step - 1e-9))
-    Z = A_c * (h / steps)
-    R = I + Z @ (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2)  # RK4 on a linear system: Taylor to 4th order
-    S = (h / steps) * (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2) @ B_c
-    A_d, B_d = I, np.zeros_like(B_c)
-    for _ in range(steps):
-        A_d, B_d = R @ A_d, R @ B_d + S
-    return A_d, B_d
-
-
-def sampled_loop(plant, controller, h, method, max_step, algorithm="gauss-seidel", delay=0):
-    """The matrix of one controller sample of the whole loop, state (x_p, x_c[, y_held][, u_1..u_d]).
-
-    The plant advances by :func:`zoh` with the applied command held, the
-    controller by :func:`controller_map` from y_k = C_p x_p; the command
-    u_k = C_c x_c + D_c y_c uses y_c = y_k (gauss-seidel) or y_held = y_{k-1}
-    (jacobi) and is applied ``delay`` samples later.
-
-    Parameters
-    ----------
-    plant : tuple of numpy.ndarray
-        ``(A_p, B_p, C_p)`` as :func:`linear_models` returns it.
-    controller : tuple of numpy.ndarray
-        ``(A_c, B_c, C_c, D_c)``, usually reduced by :func:`reduce`.
-    h : float
-        Controller step, the sampling period [s].
-    method : {"rk4", "euler"}
-        The controller FMU's ``observer_method`` (see :func:`controller_map`).
-    max_step : float
-        Longest RK4 sub-step of the controller [s].
-    algorithm : {"gauss-seidel", "jacobi"}
-        The master's algorithm; any value but ``"jacobi"`` is taken as
-        ``"gauss-seidel"``. Jacobi adds the n_y states of y_held.
-    delay : int
-        Samples between computing and applying a command (the scenario's
-        ``delay_steps``); adds ``delay`` blocks of 2 states, u_1 the newest
-        command and u_d the applied one.
-
-    Returns
-    -------
-    numpy.ndarray
-        The transition matrix M, x_{k+1} = M x_k, square of size
-        8 + n_c + (n_y for jacobi) + 2 ``delay``.
-    """
-    (A_p, B_p, C_p), (A_c, B_c, C_c, D_c) = plant, controller
-    Phi, Gam = zoh(A_p, B_p, h)
-    A_d, B_d = controller_map(A_c, B_c, h, method, max_step)
-    n_p, n_c, n_y, n_u = A_p.shape[0], A_c.shape[0], C_p.shape[0], B_p.shape[1]
-    n_w = n_y if algorithm == "jacobi" else 0
-    n = n_p + n_c + n_w + delay * n_u
-    P, X, W = slice(0, n_p), slice(n_p, n_p + n_c), slice(n_p + n_c, n_p + n_c + n_w)
-    U = [slice(n_p + n_c + n_w + i * n_u, n_p + n_c + n_w + (i + 1) * n_u) for i in range(delay)]
-    # u_k as a row block over the state: C_c x_c + D_c (y_k or y_held)
-    u_k = np.zeros((n_u, n))
-    u_k[:, X] = C_c
-    if n_w:
-        u_k[:, W] = D_c
-    else:
-        u_k[:, P] = D_c @ C_p
-    applied = np.zeros((n_u, n))
-    if delay:
-        applied[:, U[-1]] = np.eye(n_u)
-    else:
-        applied = u_k
-    M = np.zeros((n, n))
-    M[P] = Gam @ applied
-    M[P, P] += Phi
-    M[X, X] = A_d
-    M[X, P] = B_d @ C_p
-    if n_w:
-        M[W, P] = C_p
-    for i, block in enumerate(U):
-        M[block] = u_k if i == 0 else np.eye(n_u, n, U[i - 1].start)
-    return M
 
 
 def spectral_radius(matrix):
