@@ -1,8 +1,8 @@
 """The one registry of flexcosim's models: what each FMU is and which equations stand behind it.
 
 Adding a model means its equation module and its FMU glue module under
-``fmus/``, one :class:`Model` entry in :data:`MODELS`, and a scenario (for a
-plant or a controller: a sensor is not yet a scenario role). The
+``fmus/``, one :class:`Model` entry in :data:`MODELS`, and a scenario that
+uses it as a component. The
 builder, the parameter resolution, the analysis, the references and the
 experiments all read this table; nothing else lists models.
 """

@@ -206,6 +206,5 @@ def test_a_scenario_refuses_the_encoder_as_a_plant_or_a_controller(role):
     with pytest.raises(ScenarioError) as refused:
         resolved_scenario(raw)
     others = "FlexJointPlant" if role == "plant" else "PiPbc, SatPbc, SatIntPbc"
-    expected = (f"test.toml: {role}.fmu: Encoder is a sensor model, not a {role} (a sensor is not yet a role of a"
-                f" scenario); use one of {others}")
+    expected = f"test.toml: {role}.fmu: Encoder is a sensor model, not a {role}; use one of {others}"
     assert refused.value.problems == [expected]

@@ -19,6 +19,12 @@ from orchestrator.analysis.reference import simulate
 Q = ["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]
 XC = ["controller.x_cl1", "controller.x_cl2", "controller.x_cm1", "controller.x_cm2"]
 U = ["controller.i_m1", "controller.i_m2"]
+APPLIED = ["plant.i_m1", "plant.i_m2"]  # the plant's inputs: the commands it was given
+
+
+def recording_inputs(raw):
+    """``raw`` recording every output and the plant's inputs too."""
+    return dict(raw, record=["plant", "controller"] + APPLIED)
 
 
 def test_cosimulation_converges_to_the_monolithic_reference_at_first_order(cosim):
@@ -56,10 +62,13 @@ def test_jacobi_reads_the_command_before_the_new_measurement(cosim):
 
 def test_jacobi_equals_one_sample_of_delay_for_a_static_controller(cosim):
     """For the stateless PI-PBC, the Jacobi lag is exactly delay_steps = 1 under gauss-seidel."""
-    jacobi = cosim(scenario("PiPbc", h_c=0.005, stop=2.0, algorithm="jacobi")).table
-    delayed = cosim(scenario("PiPbc", h_c=0.005, stop=2.0, delay_steps=1)).table
+    jacobi = cosim(recording_inputs(scenario("PiPbc", h_c=0.005, stop=2.0, algorithm="jacobi"))).table
+    delayed = cosim(recording_inputs(scenario("PiPbc", h_c=0.005, stop=2.0, delay_steps=1))).table
     plain = cosim(scenario("PiPbc", h_c=0.005, stop=2.0)).table
-    applied = [c for c in jacobi if c.startswith("plant.")] + U  # H_c is read at different moments
+    # the plant's trajectory and the commands it was given; its torques are read before (jacobi) or
+    # after (gauss-seidel) the new command is set, and H_c at different moments
+    applied = [c for c in jacobi if c.startswith("plant.") and not c.startswith("plant.tau")]
+    assert applied[-2:] == APPLIED
     assert np.array_equal(jacobi[applied].to_numpy(), delayed[applied].to_numpy())
     assert not np.allclose(jacobi[Q].to_numpy(), plain[Q].to_numpy())
 
@@ -67,13 +76,14 @@ def test_jacobi_equals_one_sample_of_delay_for_a_static_controller(cosim):
 def test_delay_applies_the_command_of_d_samples_earlier(cosim):
     P = pi_pbc.Parameters()
     d = 3
-    t = cosim(scenario("PiPbc", h_c=0.002, h_p=0.002, stop=0.4, delay_steps=d)).table
+    t = cosim(recording_inputs(scenario("PiPbc", h_c=0.002, h_p=0.002, stop=0.4, delay_steps=d))).table
     y_cols = Q + ["plant.dq_l1", "plant.dq_l2", "plant.dq_m1", "plant.dq_m2"]
     u0 = pi_pbc.control(P, [], list(t[y_cols].iloc[0]))
     for k in range(0, 150):
         source = max(k - d, 0) if k >= d else 0
         expected = pi_pbc.control(P, [], list(t[y_cols].iloc[source])) if k >= d else u0
-        assert list(t[U].iloc[k]) == pytest.approx(expected, rel=1e-13)
+        assert list(t[APPLIED].iloc[k]) == pytest.approx(expected, rel=1e-13)
+        assert list(t[U].iloc[k]) == pytest.approx(pi_pbc.control(P, [], list(t[y_cols].iloc[k])), rel=1e-13)
 
 
 def test_multirate_grid_has_no_drift_and_holds_the_command(cosim):
@@ -182,7 +192,7 @@ def test_explicit_connections_match_the_by_name_default(cosim):
     ([{"from": "plant.q_l9", "to": "controller.q_l1"}], "plant.q_l9: FlexJointPlant.fmu has no such variable"),
     ([{"from": "plant.i_m1", "to": "controller.q_l1"}], "plant.i_m1 is input, not an output"),
     ([{"from": "plant.q_l1", "to": "controller.q_l1"}], "controller input 'q_l2' is not connected"),
-    ([{"from": "plant.q_l1", "to": "plant.i_m1"}], "stays inside one FMU"),
+    ([{"from": "plant.q_l1", "to": "plant.i_m1"}], "connects plant to itself"),
 ])
 def test_bad_connections_are_named(cosim, connections, message):
     from orchestrator.cosim.scenario import ScenarioError

@@ -69,8 +69,8 @@ def test_schema_errors_name_file_and_key(raw, message):
 
 def test_stop_time_is_the_end_time_and_the_steps_count_from_start_time():
     s = validate(with_(start_time=1.0, stop_time=3.0), "my.toml")
-    assert (s.start_time, s.stop_time, s.plant_steps) == (1.0, 3.0, 2000)
-    assert validate(with_(start_time=-0.5), "my.toml").plant_steps == 1500
+    assert (s.start_time, s.stop_time, s.base_steps) == (1.0, 3.0, 2000)
+    assert validate(with_(start_time=-0.5), "my.toml").base_steps == 1500
 
 
 def test_non_finite_parameters_go_to_the_parameter_checks(fmu_dir):

@@ -1,50 +1,70 @@
-"""The multi-rate co-simulation master: time grid, sampling, hold, delay, divergence.
+"""The multi-rate co-simulation master for any number of FMUs: time grid, exchange, delays, timing.
 
-With plant step h_p and controller step h_c = N h_p, controller samples are
-at t_k = t0 + k h_c and plant steps at t_j = t0 + j h_p (computed from the
-integer index, so no time drifts). At each sample t_k:
+Time grid. h is the smallest component step; component c steps n_c h
+(an integer). Every time is computed from integer indices, t_j = t0 + j h,
+so nothing drifts. Component c communicates at t_j for j a multiple of n_c,
+and every component communicates at ``stop_time`` (a last step that does
+not fit is shortened). A component is stepped to a communication point just
+before it communicates there, over the whole interval since its last one.
 
-``gauss-seidel`` (ideal sampler, zero-order hold, no computation delay)
-    1. read y(t_k) from the plant and set it on the controller;
-    2. read u_k = g(y(t_k), x_c(t_k)) (direct feedthrough);
-    3. apply the command of step 5 to the plant for N plant steps;
-    4. advance the controller by h_c with y(t_k) held.
+Exchange at a communication point t (the components that communicate there):
+
+``gauss-seidel``
+    each component's outputs are read; then, component by component in the
+    order of :mod:`orchestrator.cosim.graph` (a source whose output depends
+    directly on its inputs comes before the components it feeds), its inputs
+    are set from the values its sources give now, and, if an input changed,
+    its outputs are read again. So a direct-feedthrough output reaches its
+    targets at the same t; the scenario's order of components does not matter.
 ``jacobi`` (as libcosim's fixed-step algorithm)
-    every FMU reads what the others had before the common step: u_k is read
-    *before* y(t_k) is set, so u_k = g(y(t_{k-1}), x_c(t_k)), one sample of
-    lag on the feedthrough path; then y(t_k) is set and both step.
-``delay_steps = d``
-    5. the command applied over [t_k, t_{k+1}) is u_{k-d}; before t_d it is u_0.
+    each component's outputs are read, then every input is set from these
+    values: what every FMU had before the exchange. A direct-feedthrough
+    path gains one step of lag per component on it.
+``delay_steps = d`` on a connection
+    the target gets the value the source gave d of the source's
+    communication points ago; before that, the value of the initial exchange.
+    (``master.delay_steps`` is the delay of the connections from ``controller``.)
 
-The run covers [start_time, stop_time], both absolute times as in FMI. If
-it is not a whole number of controller steps, the last controller step is
-shortened to end exactly at ``stop_time``. Before the
-first sample the master sets the controller inputs from the plant's initial
-outputs, and the plant inputs from the controller's resulting outputs.
+Before t0's exchange, an initial exchange in the Gauss-Seidel order gives
+every input a value. The values exchanged are the only values recorded: a
+row at time t holds each output as its component last gave it (at its
+latest communication point <= t), and each recorded input as last set.
 
-Divergence (a non-finite plant output, or |q| beyond ``divergence_limit``
-for any angle: a plant output whose declared unit is rad) is checked at
-every plant step, and a runaway controller (a non-finite output, or a state
-in rad beyond ``state_limit``) at every sample. Either stops the run,
-which is marked diverged at that time, naming the variable; the rows up to
-it are kept.
+Timing of a real digital controller, ``[<component>.timing]`` (see
+:class:`orchestrator.cosim.schema.Timing`): with h_c its step and t_k its
+k-th nominal sampling instant,
 
-The table is allocated up front, so a run whose table would exceed
-``master.max_result_bytes`` is refused before it starts: a fixed-step run's
-size is known, and refusing at once beats running for hours into an
-out-of-memory error.
+- its sample k is taken at s_k = t_k + e_k h_c, e_k uniform in [0, J)
+  (jitter; e_k = 0 without it): its inputs are set from what its sources
+  give at s_k, its outputs read, and it steps from t_k over h_c, by its own
+  clock (it does not know its jitter);
+- what it outputs takes effect at a_k = s_k + d h_c (computation delay);
+  until then its targets keep the previous values;
+- with probability p the sample is dropped: no inputs, no outputs, no step;
+  its targets keep the previous values, and its next step covers both
+  periods.
+Every component upstream of it (its sources, and theirs through outputs that
+depend directly on inputs) is stepped to s_k and exchanges there, and every
+component downstream to a_k: their steps are split at these instants (the
+plant FMU accepts variable steps). e_k and the drops come from
+``numpy.random.default_rng`` seeded with the timing's seed, drawn once per
+run; the instants and the dropped samples are recorded in the results.
+With every timing at zero nothing of this happens: the component exchanges
+on the grid like any other.
 
-A plant fault (a plant output ``fault`` that is not 0: the plant was given a
-non-finite command, and switched that motor off) is checked in the same
-places, before divergence, and stops the run the same way, with the reason
-``plant.i_m1 = nan: motor off``.
+Divergence (a non-finite output, |y| beyond ``divergence_limit`` for an
+output whose declared unit is rad, beyond ``state_limit`` for the
+``controller``'s) and faults (an output ``fault`` that is not 0: the plant
+was given a non-finite command and switched that motor off) are checked
+each time a component gives its outputs. Either stops the run, which is
+marked diverged at that time, naming the variable; the rows up to it are
+kept. The table is allocated up front, so a run whose table would exceed
+``master.max_result_bytes`` is refused before it starts.
 
 A KeyboardInterrupt that an FMU caught inside one of its calls (it says so
 in its log, see :data:`fmus.faults.INTERRUPTED`) is raised again here, so
 that Ctrl-C stops a run instead of marking it diverged.
 """
-import collections
-import math
 import time as clock
 
 import numpy as np
@@ -52,6 +72,7 @@ import pandas as pd
 
 from fmus import faults
 
+from .exchange import Exchange
 from .instance import FmuError, unit_of
 from .results import Results
 from .scenario import ScenarioError
@@ -76,17 +97,17 @@ def _check_size(scenario, n_rows, n_columns):
 
 
 def run(system, scenario, stop=None):
-    """Run the co-simulation of an opened :class:`~orchestrator.system.System`.
+    """Run the co-simulation of an opened :class:`~orchestrator.cosim.system.System`.
 
     Parameters
     ----------
     system : System
-        Initialised plant and controller.
+        Initialised, connected instances.
     scenario : Scenario
-        Steps, algorithm, delay, stop time, output interval.
+        Steps, algorithm, timing, stop time, output interval, what to record.
     stop : StopRequest, optional
-        Looked at before every sample (:func:`orchestrator.cosim.interrupts.deferred`): a stop
-        signal ends the run there, with the FMUs between calls.
+        Looked at before every communication point (:func:`orchestrator.cosim.interrupts.deferred`):
+        a stop signal ends the run there, with the FMUs between calls.
 
     Returns
     -------
@@ -95,121 +116,72 @@ def run(system, scenario, stop=None):
     Raises
     ------
     ScenarioError
-        The results table would exceed ``scenario.max_result_bytes``.
+        The results table would exceed ``scenario.max_result_bytes``, or ``record`` names a
+        variable that is neither an output nor an input.
     FmuError
         The FMUs cannot give or take their initial values (a failure after
         the first step ends the run as diverged instead).
     """
-    plant, controller = system.plant, system.controller
-    p_out, c_out = plant.names("output"), controller.names("output")
-    to_ctrl = [(s, d) for sr, s, dr, d in system.links if sr == "plant"]
-    to_plant = [(s, d) for sr, s, dr, d in system.links if sr == "controller"]
-    read_plant, read_ctrl = plant.real_reader(p_out), controller.real_reader(c_out)
-    y_idx = [p_out.index(s) for s, _ in to_ctrl]
-    u_idx = [c_out.index(s) for s, _ in to_plant]
-    set_ctrl = controller.real_writer([d for _, d in to_ctrl])
-    set_plant = plant.real_writer([d for _, d in to_plant])
-    angles = [p_out.index(name) for name in plant.names("output", unit="rad")]
-    c_angles = [c_out.index(name) for name in controller.names("output", unit="rad")]  # x_cl, x_cm
-    fault = p_out.index("fault") if "fault" in p_out else None
-    limit = scenario.divergence_limit
-
-    h_p, N, t0 = scenario.plant.step, scenario.ratio, scenario.start_time
-    n_plant = scenario.plant_steps
-    M = int(round((scenario.output_interval or h_p) / h_p))
-    jacobi = scenario.algorithm == "jacobi"
-    shape = (n_plant // M + 1, 1 + len(p_out) + len(c_out))
+    ex = Exchange(system, scenario)
+    h, t0, J = scenario.base_step, scenario.start_time, scenario.base_steps
+    M = int(round((scenario.output_interval or h) / h))
+    columns, row_of = ex.recorder(scenario.record)
+    shape = (J // M + 1, 1 + len(columns))
     _check_size(scenario, *shape)
     rows = np.full(shape, np.nan)
-    n_rows = 0
-    history = collections.deque()
-    diverged_at, reason = None, ""
-
-    def check(y, applied):
-        if fault is not None and y[fault] != 0.0:
-            off = [f"plant.{d} = {v}" for (_, d), v in zip(to_plant, applied) if not math.isfinite(v)]
-            return f"{', '.join(off)}: motor off" if off else f"plant.fault = {y[fault]:g}"
-        for i, v in enumerate(y):
-            if not math.isfinite(v):
-                return f"plant.{p_out[i]} = {v}"
-        for i in angles:
-            if abs(y[i]) > limit:
-                return f"|plant.{p_out[i]}| = {abs(y[i]):.6g} rad > {limit:g} rad"
-        return ""
-
-    def check_controller(c):  # at each sample: a controller whose states blow up is not a result
-        for i, v in enumerate(c):
-            if not math.isfinite(v):
-                return f"controller.{c_out[i]} = {v}"
-        for i in c_angles:
-            if abs(c[i]) > scenario.state_limit:
-                return f"|controller.{c_out[i]}| = {abs(c[i]):.6g} rad > master.state_limit = {scenario.state_limit:g} rad"
-        return ""
-
-    y = read_plant()
-    set_ctrl([y[i] for i in y_idx])  # initial propagation, plant -> controller -> plant
-    c = read_ctrl()
-    set_plant([c[i] for i in u_idx])
+    n_rows, diverged_at, reason = 0, None, ""
+    ex.initial_exchange()
     started = clock.perf_counter()
-    j = 0  # plant step index: t_j = t0 + j h_p
+    j = 0
     try:
-        for k in range(n_plant + 1):
+        for j in range(J + 1):
+            for off, samplers, publishers in ex.events_before(j):  # off-grid instants in (t_{j-1}, t_j)
+                if stop:
+                    stop.raise_if_set()
+                reason = ex.exchange(j - 1, off, samplers=samplers, publishers=publishers)
+                if reason:
+                    diverged_at = t0 + (j - 1) * h + off
+                    break
+            if reason:
+                break
             if stop:
                 stop.raise_if_set()
-            t_k = t0 + j * h_p
-            y = read_plant()
-            if jacobi:  # the controller's output before it sees y(t_k)
-                c = read_ctrl()
-                set_ctrl([y[i] for i in y_idx])
-            else:
-                set_ctrl([y[i] for i in y_idx])
-                c = read_ctrl()
-            u = [c[i] for i in u_idx]
-            if k == 0:
-                u_first = u
-            history.append(u)
-            applied = history.popleft() if len(history) > scenario.delay_steps else u_first
-            set_plant(applied)
-            y = read_plant()  # the plant's feedthrough outputs (tau) now reflect the applied command
-            for pos, i in enumerate(u_idx):
-                c[i] = applied[pos]
-            n = min(N, n_plant - j)
-            for step in range(max(n, 1)):
-                if step:
-                    y = read_plant()
-                t = t0 + (j + step) * h_p
-                if (j + step) % M == 0:
-                    rows[n_rows] = [t, *y, *c]
-                    n_rows += 1
-                reason = check(y, applied) or (not step and check_controller(c))
-                if reason:
-                    diverged_at = t
-                    break
-                if n:
-                    plant.step(t, h_p)
-            if reason or not n:
+            samplers, publishers = ex.events_at(j)
+            reason = ex.exchange(j, 0.0, due=ex.due(j, J), samplers=samplers, publishers=publishers)
+            t = t0 + j * h
+            if j % M == 0:
+                rows[n_rows, 0] = t
+                rows[n_rows, 1:] = row_of()
+                n_rows += 1
+            if reason:
+                diverged_at = t
                 break
-            controller.step(t_k, n * h_p)
-            j += n
+        else:
+            ex.finish(J)
     except FmuError as error:
-        if _interrupted(plant, controller):
+        if _interrupted(system.instances.values()):
             raise KeyboardInterrupt(str(error)) from None
-        diverged_at = t0 + j * h_p
+        diverged_at = t0 + j * h
         reason = str(error)
     wall = clock.perf_counter() - started
-    table = pd.DataFrame(rows[:n_rows], columns=["time"] + [f"plant.{n}" for n in p_out]
-                         + [f"controller.{n}" for n in c_out])
+    table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns)
     units = {"time": "s"}
-    for role, inst, names in (("plant", plant, p_out), ("controller", controller, c_out)):
-        units.update({f"{role}.{n}": unit_of(inst.variables[n]) for n in names})
+    for column in columns:
+        name, variable = column.split(".", 1)
+        units[column] = unit_of(system.instances[name].variables[variable])
     table.attrs["units"] = units
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                plant_step=h_p, controller_step=scenario.controller.step, stop_time=scenario.stop_time,
-                units=units)
+                base_step=h, stop_time=scenario.stop_time, units=units,
+                components={n: dict(fmu=c.fmu, step=c.step) for n, c in scenario.components},
+                connections=[str(link) for link in system.links], order=list(system.order),
+                timing=ex.timing_record())
+    for role in ("plant", "controller"):
+        if role in scenario.names:
+            info[f"{role}_step"] = scenario.component(role).step
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
 
 
-def _interrupted(*instances):
+def _interrupted(instances):
     """True if an FMU's last log message says that a KeyboardInterrupt cut one of its calls short.
 
     pythonfmu may deliver a message to the logger of another instance than its own, so every

@@ -8,7 +8,9 @@ dataclasses in ``fmus/`` (see :attr:`orchestrator.registry.Model.parameter_class
 
 A component whose ``fmu`` is a path to a foreign ``.fmu`` has no registered
 equations; its parameters are checked against its model description when
-the system is opened.
+the system is opened. The components named ``plant`` and ``controller`` are
+the roles that the analysis, the references and the metrics read; each must
+be a model of that kind.
 """
 import dataclasses
 import difflib
@@ -20,7 +22,7 @@ from fmus.parameters import ParameterError
 from .. import registry
 from .scenario import ScenarioError
 
-ROLES = ("plant", "controller")
+ROLES = ("plant", "controller")  # the components that experiments read, by name
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,8 +31,8 @@ class ResolvedComponent:
 
     Attributes
     ----------
-    role : str
-        ``"plant"`` or ``"controller"``.
+    name : str
+        The component's name in the scenario.
     model : registry.Model or None
         The registered model, or None for a foreign FMU.
     values : dict
@@ -39,7 +41,7 @@ class ResolvedComponent:
         Parameter dataclass -> its instance, defaults filled in (empty for a foreign FMU).
     """
 
-    role: str
+    name: str
     model: object
     values: dict
     groups: dict
@@ -51,27 +53,37 @@ class ResolvedComponent:
 
 @dataclasses.dataclass(frozen=True)
 class Resolved:
-    """A scenario with the typed parameters of its plant and controller.
+    """A scenario with the typed parameters of every component.
 
     Attributes
     ----------
     scenario : Scenario
         The validated scenario.
-    plant, controller : ResolvedComponent
+    components : dict
+        Component name -> :class:`ResolvedComponent`, in the order of the scenario.
     """
 
     scenario: object
-    plant: ResolvedComponent
-    controller: ResolvedComponent
+    components: dict
 
-    def component(self, role):
-        """The :class:`ResolvedComponent` of ``role``."""
-        return getattr(self, role)
+    def component(self, name):
+        """The :class:`ResolvedComponent` called ``name``."""
+        return self.components[name]
+
+    @property
+    def plant(self):
+        """The component ``plant``, or None."""
+        return self.components.get("plant")
+
+    @property
+    def controller(self):
+        """The component ``controller``, or None."""
+        return self.components.get("controller")
 
     @property
     def law(self):
         """The controller's law module, or None for a foreign controller FMU."""
-        model = self.controller.model
+        model = self.controller.model if self.controller else None
         return model.equations if model else None
 
     @property
@@ -82,20 +94,20 @@ class Resolved:
     @property
     def plant_parameters(self):
         """The plant's ``PlantParameters`` instance, or None for a foreign plant."""
-        model = self.plant.model
+        model = self.plant.model if self.plant else None
         return self.plant.groups.get(model.equations.PlantParameters) if model else None
 
     @property
     def observer(self):
         """The controller's ``ObserverOptions``, or None for a stateless or foreign controller."""
-        return self.controller.groups.get(ObserverOptions)
+        return self.controller.groups.get(ObserverOptions) if self.controller else None
 
     @property
     def set_point(self):
         """q* = [q_ref1, q_ref2] of the controller (for a foreign one: as the scenario sets it, else None)."""
         if self.law:
             return [self.law_parameters.q_ref1, self.law_parameters.q_ref2]
-        values = self.controller.values
+        values = self.controller.values if self.controller else {}
         return [values["q_ref1"], values["q_ref2"]] if {"q_ref1", "q_ref2"} <= set(values) else None
 
     @property
@@ -105,19 +117,19 @@ class Resolved:
         return list(law.bounds(self.law_parameters)) if law and hasattr(law, "bounds") else None
 
 
-def _resolve_component(scenario, role, problems):
-    component = getattr(scenario, role)
+def _resolve_component(scenario, name, problems):
+    component, role = scenario.component(name), name
     model = registry.model(component.fmu)
+    kind = name if name in ROLES else None
     if model is None:
         if not component.fmu.endswith(".fmu"):
-            problems.append(f"{scenario.source}: {role}.fmu: unknown model {component.fmu!r}; use one of "
-                            f"{', '.join(registry.names(role))} or a path to a .fmu file")
-        return ResolvedComponent(role, None, dict(component.parameters), {})
-    if model.kind != role:  # its parameters are not this role's: nothing more to check
-        why = f" (a {model.kind} is not yet a role of a scenario)" if model.kind not in ROLES else ""
-        problems.append(f"{scenario.source}: {role}.fmu: {model.name} is a {model.kind} model, not a {role}{why};"
-                        f" use one of {', '.join(registry.names(role))}")
-        return ResolvedComponent(role, model, dict(component.parameters), {})
+            problems.append(f"{scenario.source}: {name}.fmu: unknown model {component.fmu!r}; use one of "
+                            f"{', '.join(registry.names(kind))} or a path to a .fmu file")
+        return ResolvedComponent(name, None, dict(component.parameters), {})
+    if kind and model.kind != kind:  # its parameters are not this role's: nothing more to check
+        problems.append(f"{scenario.source}: {name}.fmu: {model.name} is a {model.kind} model, not a {kind};"
+                        f" use one of {', '.join(registry.names(kind))}")
+        return ResolvedComponent(name, model, dict(component.parameters), {})
     where = f"{scenario.source}: {role}.parameters"
     fields = {f.name: (cls, f) for cls in model.parameter_classes for f in dataclasses.fields(cls)}
     values, by_class = {}, {cls: {} for cls in model.parameter_classes}
@@ -163,7 +175,7 @@ def _resolve_component(scenario, role, problems):
 
 
 def resolve(scenario):
-    """Check and type every parameter of a scenario's plant and controller.
+    """Check and type every parameter of every component of a scenario.
 
     Parameters
     ----------
@@ -181,7 +193,7 @@ def resolve(scenario):
         model condition, each naming the file, the key and the component.
     """
     problems = []
-    parts = {role: _resolve_component(scenario, role, problems) for role in ROLES}
+    parts = {name: _resolve_component(scenario, name, problems) for name in scenario.names}
     if problems:
         raise ScenarioError(problems)
-    return Resolved(scenario, parts["plant"], parts["controller"])
+    return Resolved(scenario, parts)

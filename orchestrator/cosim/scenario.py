@@ -6,29 +6,42 @@ Schema (every key is checked; unknown keys are errors)::
     stop_time = 20.0               # required: the end time [s] as in FMI, > start_time
     start_time = 0.0               # optional [s]
     fmi_version = 2                # optional: 2 (build/fmus) or 3 (build/fmus/fmi3, pythonfmu3)
-    output_interval = 0.001        # optional [s], a multiple of plant.step (default: plant.step)
-                                   # stop_time - start_time must be a whole number of plant steps; when
-                                   # it is not one of controller steps, the last controller step is shorter
+    output_interval = 0.001        # optional [s], a multiple of the smallest step (default: that step)
+                                   # stop_time - start_time must be a whole number of smallest steps;
+                                   # a component whose step does not divide it has a shorter last step
     description = "..."            # optional
 
-    [plant]                        # and [controller], both required
+    [plant]                        # a component: any top-level table with an fmu key, named by its key
     fmu = "FlexJointPlant"         # a model of `flexcosim build`, or a path to a .fmu file
                                    # (relative to the scenario file)
-    step = 0.001                   # communication step [s], > 0
+    step = 0.001                   # communication step [s], > 0, a whole multiple of the smallest
     [plant.parameters]             # optional: FMU parameter values, checked against the FMU
     i_max1 = 1.2                   # a TOML inf or nan is passed on to the parameter checks
 
+    [controller]                   # the components plant and controller are the experiments' roles
+    fmu = "SatPbc"
+    step = 0.001
+    [controller.timing]            # optional: the sampler of a real digital controller (README)
+    computation_delay = 0.5        # d in [0, 1): outputs take effect d steps after their sample
+    jitter = 0.1                   # J in [0, 1 - d): sample k at t_k + e_k step, e_k uniform in [0, J)
+    drop_probability = 0.01        # p in [0, 1): a dropped sample holds the previous outputs
+    seed = 1                       # integer >= 0
+
     [master]                       # optional
     algorithm = "gauss-seidel"     # or "jacobi"
-    delay_steps = 0                # integer >= 0, in controller samples
+    delay_steps = 0                # integer >= 0: the delay of the connections from controller
     divergence_limit = 100.0       # |q| beyond this [rad] stops the run as diverged
     state_limit = 100.0            # a controller state (in rad) beyond this stops the run as a runaway
     max_result_bytes = 4294967296  # a run whose table (rows x columns x 8 bytes) would exceed this
                                    # is refused before it starts (default 4 GiB)
 
-    [[connections]]                # optional; default: connect outputs to inputs by name
-    from = "plant.q_l1"
-    to = "controller.q_l1"
+    connections = [                # optional; default: every input from the output of its name
+        "plant.q_l1 -> encoder.q_l1_true",                      # one output to one input
+        "encoder -> controller",                                # every input of controller by name
+        { from = "controller", to = "plant", delay_steps = 1 }, # delay in the source's steps
+    ]                              # ([[connections]] tables with from and to work too)
+    record = ["plant", "controller.i_m1"]   # optional: columns (a component: all its outputs;
+                                            # default: every output of every component)
 
     [sweep]                        # optional: lists over dotted keys, run as their product
     "controller.step" = [0.001, 0.01]
@@ -54,11 +67,13 @@ except ModuleNotFoundError:  # Python 3.10
 from fmus.faults import is_number
 
 from ..errors import FlexcosimError
+from . import schema
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 MAX_RESULT_BYTES = 4 * 2**30
 _MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
-_ROLES = ("plant", "controller")
+_TOP = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "master",
+        "connections", "record", "sweep")
 _BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
 
 
@@ -74,22 +89,16 @@ class ScenarioError(FlexcosimError):
 
 
 @dataclasses.dataclass(frozen=True)
-class Component:
-    """One FMU of the system: which FMU, its communication step and its parameters."""
-
-    fmu: str
-    step: float
-    parameters: dict
-
-
-@dataclasses.dataclass(frozen=True)
 class Scenario:
-    """A validated scenario; ``source`` is the file it came from (for messages and paths)."""
+    """A validated scenario; ``source`` is the file it came from (for messages and paths).
+
+    ``components`` holds ``(name, Component)`` pairs in the order of the file; ``connections``
+    is empty when the scenario gives none (outputs then feed the inputs of the same name).
+    """
 
     name: str
     stop_time: float
-    plant: Component
-    controller: Component
+    components: tuple
     algorithm: str = "gauss-seidel"
     delay_steps: int = 0
     divergence_limit: float = 100.0
@@ -100,23 +109,47 @@ class Scenario:
     description: str = ""
     fmi_version: int = 2
     connections: tuple = ()
+    record: tuple | None = None  # ((component, variable or None), ...); None: every output
     sweep: tuple = ()  # ((dotted key, (values...)), ...)
     source: str = "<scenario>"
     raw: Any = dataclasses.field(default=None, repr=False, compare=False)
 
-    @property
-    def ratio(self):
-        """N = controller.step / plant.step (validated to be an integer)."""
-        return int(round(self.controller.step / self.plant.step))
+    def component(self, name):
+        """The :class:`Component` called ``name`` (KeyError if there is none)."""
+        return dict(self.components)[name]
 
     @property
-    def plant_steps(self):
-        """Number of plant steps from start_time to stop_time (validated to be whole)."""
-        return int(round((self.stop_time - self.start_time) / self.plant.step))
+    def names(self):
+        """The components' names, in the order of the file."""
+        return tuple(name for name, _ in self.components)
 
-    def fmu_path(self, role, fmu_dir):
-        """The .fmu file of ``role``: a path (relative to the scenario file) or a built model."""
-        value = getattr(self, role).fmu
+    @property
+    def plant(self):
+        """The component ``plant``, or None."""
+        return dict(self.components).get("plant")
+
+    @property
+    def controller(self):
+        """The component ``controller``, or None."""
+        return dict(self.components).get("controller")
+
+    @property
+    def base_step(self):
+        """h, the smallest communication step [s]: every step is a whole multiple of it."""
+        return min(c.step for _, c in self.components)
+
+    @property
+    def base_steps(self):
+        """Number of base steps from start_time to stop_time (validated to be whole)."""
+        return int(round((self.stop_time - self.start_time) / self.base_step))
+
+    def multiple(self, name):
+        """n = step / base_step of component ``name`` (validated to be an integer)."""
+        return int(round(self.component(name).step / self.base_step))
+
+    def fmu_path(self, name, fmu_dir):
+        """The .fmu file of component ``name``: a path (relative to the scenario file) or a built model."""
+        value = self.component(name).fmu
         if value.endswith(".fmu"):
             path = Path(value)
             return path if path.is_absolute() else Path(self.source).parent / path
@@ -130,84 +163,6 @@ class Scenario:
 def _whole(ratio):
     """True when ``ratio`` is an integer >= 1 up to rounding (False for inf and nan)."""
     return math.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
-
-
-class _Checker:
-    """Collects problems while reading a raw scenario dict."""
-
-    def __init__(self, source):
-        self.source = source
-        self.problems = []
-
-    def problem(self, key, message):
-        self.problems.append(f"{self.source}: {key}: {message}")
-
-    def table(self, data, key, allowed, required=()):
-        if not isinstance(data, dict):
-            self.problem(key, f"must be a table, got {type(data).__name__}")
-            return {}
-        for name in data:
-            if name not in allowed:
-                close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
-                hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
-                self.problem(f"{key}.{name}" if key else name, f"unknown key{hint}")
-        for name in required:
-            if name not in data:
-                self.problem(f"{key}.{name}" if key else name, "is required")
-        return data
-
-    def number(self, data, key, dotted, positive=False, default=None):
-        if key not in data:
-            return default
-        value = data[key]
-        if not is_number(value) or not math.isfinite(value):
-            self.problem(dotted, f"must be a finite number, got {value!r}")
-            return default
-        if positive and value <= 0:
-            self.problem(dotted, f"must be > 0, got {value!r}")
-            return default
-        return float(value)
-
-    def string(self, data, key, dotted, default=None):
-        if key not in data:
-            return default
-        if not isinstance(data[key], str) or not data[key]:
-            self.problem(dotted, f"must be a non-empty string, got {data[key]!r}")
-            return default
-        return data[key]
-
-
-def _component(check, data, role):
-    data = check.table(data, role, ("fmu", "step", "parameters"), required=("fmu", "step"))
-    fmu = check.string(data, "fmu", f"{role}.fmu", default="")
-    step = check.number(data, "step", f"{role}.step", positive=True)
-    parameters = data.get("parameters", {})
-    if not isinstance(parameters, dict):
-        check.problem(f"{role}.parameters", "must be a table")
-        parameters = {}
-    for name, value in parameters.items():
-        # a non-finite float (TOML inf, nan) is left to the typed parameter checks: i_max = inf is valid
-        if isinstance(value, (dict, list)):
-            check.problem(f"{role}.parameters.{name}", f"must be a number, string or boolean, got {value!r}")
-    return Component(fmu=fmu, step=step, parameters=dict(parameters))
-
-
-def _connections(check, data):
-    if not isinstance(data, list):
-        check.problem("connections", "must be an array of tables [[connections]]")
-        return ()
-    out = []
-    for i, item in enumerate(data):
-        key = f"connections[{i}]"
-        item = check.table(item, key, ("from", "to"), required=("from", "to"))
-        ends = []
-        for end in ("from", "to"):
-            value = item.get(end, "")
-            if not (isinstance(value, str) and value.partition(".")[0] in _ROLES and value.partition(".")[2]):
-                check.problem(f"{key}.{end}", f"must be 'plant.<variable>' or 'controller.<variable>', got {value!r}")
-            ends.append(value)
-        out.append(tuple(ends))
-    return tuple(out)
 
 
 def _sweep(check, data):
@@ -251,10 +206,11 @@ def validate(raw, source="<scenario>"):
         plant steps, a ``controller.step`` [s] that is not an integer multiple
         of ``plant.step`` [s], and so on.
     """
-    check = _Checker(source)
-    top = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "plant",
-           "controller", "master", "connections", "sweep")
-    raw = check.table(raw, "", top, required=("name", "stop_time", "plant", "controller"))
+    check = schema.Checker(source)
+    if not isinstance(raw, dict):
+        raise ScenarioError([f"{source}: must be a table, got {type(raw).__name__}"])
+    components = _components(check, raw)
+    raw = check.table(raw, "", _TOP + tuple(name for name, _ in components), required=("name", "stop_time"))
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
         check.problem("name", f"may hold only letters, digits, '_', '.', '-', and not start with '.' or '-' "
@@ -265,48 +221,74 @@ def validate(raw, source="<scenario>"):
         check.problem("stop_time", f"must be > {start_time!r} s, the start_time (stop_time is the end time, "
                                    f"not a duration), got {stop_time!r} s")
         stop_time = None
-    plant = _component(check, raw.get("plant", {}), "plant")
-    controller = _component(check, raw.get("controller", {}), "controller")
     master = check.table(raw.get("master", {}), "master",
                          ("algorithm", "delay_steps", "divergence_limit", "state_limit", "max_result_bytes"))
     algorithm = check.string(master, "algorithm", "master.algorithm", default="gauss-seidel")
     if algorithm not in ALGORITHMS:
         check.problem("master.algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
-    delay = master.get("delay_steps", 0)
-    if not (isinstance(delay, int) and not isinstance(delay, bool) and delay >= 0):
-        check.problem("master.delay_steps", f"must be an integer >= 0, got {delay!r}")
-        delay = 0
+    delay = check.integer(master, "delay_steps", "master.delay_steps")
     limit = check.number(master, "divergence_limit", "master.divergence_limit", positive=True, default=100.0)
     state_limit = check.number(master, "state_limit", "master.state_limit", positive=True, default=100.0)
     max_bytes = check.number(master, "max_result_bytes", "master.max_result_bytes", positive=True,
                              default=MAX_RESULT_BYTES)
     output_interval = check.number(raw, "output_interval", "output_interval", positive=True)
-    if plant.step and controller.step:
-        ratio = controller.step / plant.step
-        if not _whole(ratio):
-            check.problem("controller.step", f"must be an integer multiple N >= 1 of plant.step = {plant.step:g} s "
-                                             f"(got ratio {ratio:.9g})")
-        if output_interval is not None and not _whole(output_interval / plant.step):
-            check.problem("output_interval", f"must be an integer multiple of plant.step = {plant.step:g} s")
-        steps = None if stop_time is None else (stop_time - start_time) / plant.step
-        if steps is not None and steps > _MAX_STEPS:
-            check.problem("stop_time", f"from start_time = {start_time:g} s to {stop_time:g} s is {steps:.3g} "
-                                       f"plant steps of {plant.step:g} s, more than the 2**53 that can be counted")
-        elif steps is not None and not _whole(steps):
-            check.problem("stop_time", f"must be a whole number of plant steps ({plant.step:g} s) after "
-                                       f"start_time = {start_time:g} s, got {stop_time:g} s")
+    _check_grid(check, components, start_time, stop_time, output_interval)
     fmi_version = raw.get("fmi_version", 2)
     if fmi_version not in (2, 3) or isinstance(fmi_version, bool):
         check.problem("fmi_version", f"must be 2 or 3, got {fmi_version!r}")
-    connections = _connections(check, raw.get("connections", []))
+    names = [n for n, _ in components]
+    connections = schema.connections(check, raw.get("connections", []), names)
+    record = schema.record(check, raw["record"], names) if "record" in raw else None
     sweep = _sweep(check, raw.get("sweep", {}))
     if check.problems:
         raise ScenarioError(check.problems)
-    return Scenario(name=name, stop_time=stop_time, start_time=start_time, plant=plant, controller=controller,
+    return Scenario(name=name, stop_time=stop_time, start_time=start_time, components=tuple(components),
                     algorithm=algorithm, delay_steps=delay, divergence_limit=limit, state_limit=state_limit,
                     max_result_bytes=max_bytes,
                     output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
-                    connections=connections, sweep=sweep, source=str(source), raw=raw)
+                    connections=connections, record=record, sweep=sweep, source=str(source), raw=raw)
+
+
+def _components(check, raw):
+    """Every top-level table that is not a key of the schema is a component, named by its key."""
+    out = []
+    for key, value in raw.items():
+        if key in _TOP or not isinstance(value, dict):
+            continue  # an unknown non-table key is reported as an unknown key
+        close = difflib.get_close_matches(key, _TOP, n=1, cutoff=0.75)
+        if "fmu" not in value and close:
+            check.problem(key, f"unknown key (did you mean {close[0]!r}?); a component table needs an fmu key")
+            continue
+        if not schema.NAME.fullmatch(key):
+            check.problem(key, "a component's name must be a letter or '_' and then letters, digits or '_'")
+            continue
+        out.append((key, schema.component(check, value, key)))
+    if not out:
+        check.problem("plant", "is required: a scenario needs at least one component table, "
+                               "e.g. [plant] and [controller] with fmu and step")
+    return out
+
+
+def _check_grid(check, components, start_time, stop_time, output_interval):
+    """Every step a whole multiple of the smallest; the run and the output interval whole base steps."""
+    steps = [(n, c.step) for n, c in components if c.step]
+    if len(steps) < len(components) or not steps:
+        return
+    base_name, h = min(steps, key=lambda item: item[1])
+    what = f"{base_name}.step = {h:g} s"
+    for name, step in steps:
+        if not _whole(step / h):
+            check.problem(f"{name}.step", f"must be an integer multiple N >= 1 of {what} "
+                                          f"(got ratio {step / h:.9g})")
+    if output_interval is not None and not _whole(output_interval / h):
+        check.problem("output_interval", f"must be an integer multiple of {what}")
+    count = None if stop_time is None else (stop_time - start_time) / h
+    if count is not None and count > _MAX_STEPS:
+        check.problem("stop_time", f"from start_time = {start_time:g} s to {stop_time:g} s is {count:.3g} "
+                                   f"{base_name} steps of {h:g} s, more than the 2**53 that can be counted")
+    elif count is not None and not _whole(count):
+        check.problem("stop_time", f"must be a whole number of {base_name} steps ({h:g} s) after "
+                                   f"start_time = {start_time:g} s, got {stop_time:g} s")
 
 
 def parse_assignment(text):

@@ -1,30 +1,68 @@
-"""From resolved parameters to connected FMU instances: the plant and one controller."""
+"""From resolved parameters to connected FMU instances: any number of components and their connections.
+
+Everything is checked before a step is taken: every connection against the
+FMUs' variables (an output to an input, both Real, the same unit where both
+declare one), every input fed exactly once, and, for ``gauss-seidel``, no
+algebraic loop (:mod:`orchestrator.cosim.graph`).
+"""
 import contextlib
 import dataclasses
 import re
 
 from ..fmu.build import build_all
-from .instance import FmuError, FmuInstance, remove_dead_unpacked
-from .resolve import ROLES
+from . import graph
+from .instance import FmuError, FmuInstance, remove_dead_unpacked, unit_of
 from .scenario import ScenarioError
+
+
+@dataclasses.dataclass(frozen=True)
+class Link:
+    """One connection, resolved: ``source.output -> target.input``, ``delay`` source steps late."""
+
+    source: str
+    output: str
+    target: str
+    input: str
+    delay: int = 0
+
+    def __str__(self):
+        late = f" (delay_steps = {self.delay})" if self.delay else ""
+        return f"{self.source}.{self.output} -> {self.target}.{self.input}{late}"
 
 
 @dataclasses.dataclass
 class System:
-    """Two initialised FMU instances and the connections between them.
+    """Initialised FMU instances, their connections, and the order of a Gauss-Seidel pass.
 
-    ``links`` holds ``(from_role, from_name, to_role, to_name)`` tuples.
+    Attributes
+    ----------
+    instances : dict
+        Component name -> :class:`FmuInstance`, in the order of the scenario.
+    links : list of Link
+    feedthrough : dict
+        Component name -> {output: frozenset of the inputs it depends on directly}.
+    order : list of str
+        The components along direct-feedthrough connections (:func:`orchestrator.cosim.graph.order`).
     """
 
-    plant: FmuInstance
-    controller: FmuInstance
+    instances: dict
     links: list
+    feedthrough: dict
+    order: list
 
-    def instance(self, role):
-        return getattr(self, role)
+    @property
+    def plant(self):
+        return self.instances.get("plant")
+
+    @property
+    def controller(self):
+        return self.instances.get("controller")
+
+    def instance(self, name):
+        return self.instances[name]
 
     def close(self):
-        _close(self.instance(role) for role in ROLES)
+        _close(self.instances.values())
 
     def __enter__(self):
         return self
@@ -41,76 +79,154 @@ def _close(instances):
 
 
 def fmu_files(scenario, fmu_dir):
-    """The .fmu of each role, building flexcosim's own models if they are missing or stale.
+    """The .fmu of each component, building flexcosim's own models if they are missing or stale.
 
     Parameters
     ----------
     scenario : Scenario
-        The validated scenario; each role's ``fmu`` is a model name or a path to a ``.fmu`` file.
+        The validated scenario; each component's ``fmu`` is a model name or a path to a ``.fmu`` file.
     fmu_dir : path-like
         Where flexcosim's own models are built (the FMI 3 ones in its ``fmi3`` subfolder);
-        they are built only when a role names a model rather than a ``.fmu`` file.
+        they are built only when a component names a model rather than a ``.fmu`` file.
 
     Returns
     -------
     dict
-        Role (``"plant"``, ``"controller"``) -> :class:`pathlib.Path` of its FMU file.
+        Component name -> :class:`pathlib.Path` of its FMU file.
 
     Raises
     ------
     ScenarioError
-        A role's FMU file does not exist (e.g. an unknown model name or a wrong path).
+        A component's FMU file does not exist (e.g. an unknown model name or a wrong path).
     BuildError
         Building flexcosim's own models failed (from :func:`orchestrator.fmu.build.build_all`).
     """
-    if any(not getattr(scenario, r).fmu.endswith(".fmu") for r in ROLES):
+    if any(not c.fmu.endswith(".fmu") for _, c in scenario.components):
         build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version)
     paths = {}
-    for role in ROLES:
-        paths[role] = scenario.fmu_path(role, fmu_dir)
-        if not paths[role].is_file():
-            raise ScenarioError([f"{scenario.source}: {role}.fmu: FMU file not found: {paths[role]}"])
+    for name in scenario.names:
+        paths[name] = scenario.fmu_path(name, fmu_dir)
+        if not paths[name].is_file():
+            raise ScenarioError([f"{scenario.source}: {name}.fmu: FMU file not found: {paths[name]}"])
     return paths
 
 
-def _by_name(plant, controller):
-    links = []
-    for src, dst, src_role, dst_role in ((plant, controller, "plant", "controller"),
-                                         (controller, plant, "controller", "plant")):
-        outputs = set(src.names("output"))
-        links += [(src_role, n, dst_role, n) for n in dst.names("input") if n in outputs]
-    return links
+def feedthrough(instance):
+    """Which inputs each output of an FMU depends on directly, from its model description.
+
+    Parameters
+    ----------
+    instance : FmuInstance
+
+    Returns
+    -------
+    dict
+        Output name -> frozenset of input names. An output without ``dependencies``
+        depends on every input (the FMI rule).
+    """
+    inputs = frozenset(instance.names("input"))
+    out = {}
+    for unknown in instance.description.outputs:
+        deps = unknown.dependencies
+        out[unknown.variable.name] = inputs if deps is None else frozenset(v.name for v in deps) & inputs
+    return out
+
+
+def _default_delay(scenario, source):
+    return scenario.delay_steps if source == "controller" else 0
+
+
+def links(scenario, instances):
+    """The scenario's connections as :class:`Link` s: by name where it gives none, whole components expanded.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``connections`` (none: every input from the output of its name) and ``delay_steps``.
+    instances : dict
+        Component name -> :class:`FmuInstance`, whose variables the connections name.
+
+    Returns
+    -------
+    list of Link
+
+    Raises
+    ------
+    ScenarioError
+        A connection of whole components that connects nothing, or (without connections) an
+        input that outputs of two components could feed.
+    """
+    where, problems, out = f"{scenario.source}: connections", [], []
+    if not scenario.connections:
+        for target, inst in instances.items():
+            for name in inst.names("input"):
+                sources = [s for s, other in instances.items() if s != target and name in other.names("output")]
+                if len(sources) > 1:
+                    problems.append(f"{where}: {target}.{name} could take the output {name} of "
+                                    f"{' or '.join(sources)}: say which in connections")
+                out += [Link(s, name, target, name, _default_delay(scenario, s)) for s in sources[:1]]
+    for i, c in enumerate(scenario.connections):
+        delay = _default_delay(scenario, c.source) if c.delay_steps is None else c.delay_steps
+        if c.output is not None:
+            out.append(Link(c.source, c.output, c.target, c.input, delay))
+            continue
+        outputs = set(instances[c.source].names("output"))
+        named = [n for n in instances[c.target].names("input") if n in outputs]
+        if not named:
+            problems.append(f"{where}[{i}]: {c}: no input of {c.target} has the name of an output of {c.source}")
+        out += [Link(c.source, n, c.target, n, delay) for n in named]
+    if problems:
+        raise ScenarioError(problems)
+    return out
 
 
 def _check_links(scenario, instances, links):
-    problems = []
-    for src_role, src, dst_role, dst in links:
-        for role, name, causality in ((src_role, src, "output"), (dst_role, dst, "input")):
-            inst = instances[role]
-            if name not in inst.variables:
-                problems.append(f"{scenario.source}: connections: {role}.{name}: {inst.path.name} has no such variable")
-            elif inst.variables[name].causality != causality:
-                problems.append(f"{scenario.source}: connections: {role}.{name} is "
-                                f"{inst.variables[name].causality}, not an {causality}")
-        if src_role == dst_role:
-            problems.append(f"{scenario.source}: connections: {src_role}.{src} -> {dst_role}.{dst} stays "
-                            f"inside one FMU")
-    targets = [(d_role, d) for _, _, d_role, d in links]
-    for role in ROLES:
-        for name in instances[role].names("input"):
-            count = targets.count((role, name))
+    problems, where = [], f"{scenario.source}: connections"
+    for link in links:
+        ends = ((link.source, link.output, "output"), (link.target, link.input, "input"))
+        for name, variable, causality in ends:
+            inst = instances[name]
+            if variable not in inst.variables:
+                problems.append(f"{where}: {link}: {name}.{variable}: {inst.path.name} has no such variable")
+            elif inst.variables[variable].causality != causality:
+                problems.append(f"{where}: {link}: {name}.{variable} is {inst.variables[variable].causality}, "
+                                f"not an {causality}")
+            elif inst.variables[variable].type not in ("Real", "Float64"):
+                problems.append(f"{where}: {link}: {name}.{variable} is {inst.variables[variable].type}; "
+                                f"only Real variables can be connected")
+        if any(f"{link}:" in p for p in problems):
+            continue
+        units = [unit_of(instances[n].variables[v]) for n, v, _ in ends]
+        if all(units) and units[0] != units[1]:
+            problems.append(f"{where}: {link}: the units differ, {units[0]!r} and {units[1]!r}")
+    targets = [(link.target, link.input) for link in links]
+    for name, inst in instances.items():
+        for variable in inst.names("input"):
+            count = targets.count((name, variable))
             if count != 1:
                 what = "is not connected" if count == 0 else f"is connected {count} times"
-                problems.append(f"{scenario.source}: {role} input {name!r} {what}")
+                problems.append(f"{scenario.source}: {name} input {variable!r} {what}")
     if problems:
         raise ScenarioError(problems)
+
+
+def _order(scenario, links, feed):
+    """The Gauss-Seidel order; ScenarioError naming each algebraic loop that ``gauss-seidel`` cannot run."""
+    edges = [(link.source, link.target) for link in links if not link.delay and feed[link.source][link.output]]
+    order, cycles = graph.order(scenario.names, edges)
+    if cycles and scenario.algorithm == "gauss-seidel":
+        raise ScenarioError([f"{scenario.source}: connections: algebraic loop {' -> '.join(cycle)}: each of these "
+                             f"components has an output that depends directly on its inputs and feeds the next "
+                             f"without a delay; give one connection in the loop delay_steps >= 1, or use "
+                             f"master.algorithm = \"jacobi\"" for cycle in cycles])
+    return order
 
 
 def _check_foreign_parameters(resolved, instances):
     """A foreign FMU's parameters against its model description (registered models are resolved already)."""
     scenario, problems = resolved.scenario, []
-    for role in ROLES:
-        inst, component = instances[role], resolved.component(role)
+    for role, inst in instances.items():
+        component = resolved.component(role)
         if component.model is not None:
             continue
         for name, value in component.values.items():
@@ -164,26 +280,28 @@ def open_system(resolved, fmu_dir="build/fmus"):
     ------
     ScenarioError
         An unknown model, a missing FMU file, a foreign FMU's parameter that
-        it does not declare, or a connection that does not fit.
+        it does not declare, a connection that does not fit, or an algebraic loop.
     FmuError
         An FMU that cannot be loaded or initialised.
 
     Notes
     -----
     Connections default to outputs-to-inputs by name; every input must be fed exactly once.
+    The FMUs are instantiated only after the scenario's own checks, and closed again on any error.
     """
     scenario = resolved.scenario
     remove_dead_unpacked()  # what killed runs could not clean up
     paths = fmu_files(scenario, fmu_dir)
     instances = {}
     try:
-        for role in ROLES:
+        for role in scenario.names:
             instances[role] = FmuInstance(paths[role], role)
-        links = list(scenario.connections) and [(*a.split(".", 1), *b.split(".", 1)) for a, b in scenario.connections]
-        links = links or _by_name(instances["plant"], instances["controller"])
+        resolved_links = links(scenario, instances)
         _check_foreign_parameters(resolved, instances)
-        _check_links(scenario, instances, links)
-        for role in ROLES:
+        _check_links(scenario, instances, resolved_links)
+        feed = {name: feedthrough(inst) for name, inst in instances.items()}
+        order = _order(scenario, resolved_links, feed)
+        for role in scenario.names:
             try:
                 instances[role].initialize(resolved.component(role).values, scenario.start_time)
             except FmuError as error:
@@ -198,4 +316,4 @@ def open_system(resolved, fmu_dir="build/fmus"):
     except BaseException:
         _close(instances.values())
         raise
-    return System(instances["plant"], instances["controller"], links)
+    return System(instances, resolved_links, feed, order)

@@ -26,18 +26,18 @@ def fmu_digests(scenario, fmu_dir):
     Returns
     -------
     tuple of str
-        The plant's and the controller's digest ("" for a foreign FMU that carries none).
+        Each component's digest, in the scenario's order ("" for a foreign FMU that carries none).
 
     Raises
     ------
     BuildError
         The FMU sources are incomplete or the FMI runtime is not installed.
     """
-    return tuple(_digest(scenario, role, fmu_dir) for role in ("plant", "controller"))
+    return tuple(_digest(scenario, name, fmu_dir) for name in scenario.names)
 
 
 def _digest(scenario, role, fmu_dir):
-    fmu = getattr(scenario, role).fmu
+    fmu = scenario.component(role).fmu
     if fmu.endswith(".fmu"):  # foreign: flexcosim does not build it
         return built_digest(scenario.fmu_path(role, fmu_dir)) or ""
     return source_digest(fmu, scenario.fmi_version)

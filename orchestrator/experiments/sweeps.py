@@ -112,7 +112,7 @@ def plan(scenario, out_dir, fmu_dir="build/fmus"):
     specs, finished, digests = [], {}, {}
     for values, resolved in points:
         point = resolved.scenario
-        fmus = (point.fmu_path("plant", fmu_dir), point.fmu_path("controller", fmu_dir))
+        fmus = tuple(point.fmu_path(name, fmu_dir) for name in point.names)
         if fmus not in digests:  # hashing the sources takes ~10 ms: once per set of FMUs
             digests[fmus] = fmu_digests(point, fmu_dir)
         spec = RunSpec(point.name, values, point.raw, point.source, str(out_dir), str(fmu_dir),

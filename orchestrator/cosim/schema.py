@@ -1,0 +1,228 @@
+"""The parts of a scenario's system: components, their samplers, connections, what is recorded.
+
+A component is a top-level table of the scenario with an ``fmu`` key; its
+name is the table's name. A connection is a string or a table::
+
+    connections = [
+        "plant.q_l1 -> encoder.q_l1_true",            # one output to one input
+        "encoder -> controller",                      # every input of controller from encoder's
+                                                      #   output of the same name
+        { from = "controller", to = "plant", delay_steps = 1 },
+    ]
+
+Each reader here collects problems in a :class:`Checker`; nothing is raised
+until the whole scenario has been read.
+"""
+import dataclasses
+import difflib
+import math
+import re
+
+from fmus.faults import is_number
+
+NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_ARROW = re.compile(r"^\s*(\S+)\s*->\s*(\S+)\s*$")
+
+
+class Checker:
+    """Collects problems while reading a raw scenario dict, each naming the source and the key."""
+
+    def __init__(self, source):
+        self.source = source
+        self.problems = []
+
+    def problem(self, key, message):
+        self.problems.append(f"{self.source}: {key}: {message}")
+
+    def table(self, data, key, allowed, required=()):
+        if not isinstance(data, dict):
+            self.problem(key, f"must be a table, got {type(data).__name__}")
+            return {}
+        for name in data:
+            if name not in allowed:
+                close = difflib.get_close_matches(name, allowed, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else f" (allowed: {', '.join(allowed)})"
+                self.problem(f"{key}.{name}" if key else name, f"unknown key{hint}")
+        for name in required:
+            if name not in data:
+                self.problem(f"{key}.{name}" if key else name, "is required")
+        return data
+
+    def number(self, data, key, dotted, positive=False, default=None):
+        if key not in data:
+            return default
+        value = data[key]
+        if not is_number(value) or not math.isfinite(value):
+            self.problem(dotted, f"must be a finite number, got {value!r}")
+            return default
+        if positive and value <= 0:
+            self.problem(dotted, f"must be > 0, got {value!r}")
+            return default
+        return float(value)
+
+    def fraction(self, data, key, dotted, upper, what):
+        """A number in [0, upper), 0.0 when absent."""
+        value = self.number(data, key, dotted, default=0.0)
+        if value is not None and not 0.0 <= value < upper:
+            self.problem(dotted, f"must be >= 0 and < {upper:g} ({what}), got {value!r}")
+            return 0.0
+        return value
+
+    def integer(self, data, key, dotted, default=0):
+        value = data.get(key, default)
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+            self.problem(dotted, f"must be an integer >= 0, got {value!r}")
+            return default
+        return value
+
+    def string(self, data, key, dotted, default=None):
+        if key not in data:
+            return default
+        if not isinstance(data[key], str) or not data[key]:
+            self.problem(dotted, f"must be a non-empty string, got {data[key]!r}")
+            return default
+        return data[key]
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """The sampler of a component, as a real digital controller has it (all zero: ideal).
+
+    Attributes
+    ----------
+    computation_delay : float
+        d in [0, 1): the outputs computed from the sample at s_k take effect at s_k + d h.
+    jitter : float
+        J in [0, 1 - d): the sample k is taken at s_k = t_k + e_k h, e_k uniform in [0, J).
+    drop_probability : float
+        p in [0, 1): the probability that sample k is dropped (its outputs are held).
+    seed : int
+        Seeds the generator of e_k and of the drops.
+    """
+
+    computation_delay: float = 0.0
+    jitter: float = 0.0
+    drop_probability: float = 0.0
+    seed: int = 0
+
+    @property
+    def ideal(self):
+        """True when the sampler is ideal: no delay, no jitter, no drops."""
+        return not (self.computation_delay or self.jitter or self.drop_probability)
+
+
+@dataclasses.dataclass(frozen=True)
+class Component:
+    """One FMU of the system: which FMU, its communication step, its parameters and its sampler."""
+
+    fmu: str
+    step: float
+    parameters: dict
+    timing: Timing = Timing()
+
+
+@dataclasses.dataclass(frozen=True)
+class Connection:
+    """``source.output -> target.input``; a None variable connects every input of the target by name.
+
+    ``delay_steps`` counts the source's communication steps; None takes ``master.delay_steps``
+    for a connection from the component ``controller``, 0 otherwise.
+    """
+
+    source: str
+    output: str | None
+    target: str
+    input: str | None
+    delay_steps: int | None = None
+
+    def __str__(self):
+        return f"{self.source}{'.' + self.output if self.output else ''} -> {self.target}" \
+               f"{'.' + self.input if self.input else ''}"
+
+
+def _timing(check, data, key):
+    data = check.table(data, key, [f.name for f in dataclasses.fields(Timing)])
+    d = check.fraction(data, "computation_delay", f"{key}.computation_delay", 1.0, "a fraction of the step")
+    jitter = check.fraction(data, "jitter", f"{key}.jitter", 1.0 - d,
+                            "a fraction of the step; with the computation delay below 1, so that samples "
+                            "and their commands keep their order")
+    p = check.fraction(data, "drop_probability", f"{key}.drop_probability", 1.0, "a probability")
+    seed = check.integer(data, "seed", f"{key}.seed")
+    return Timing(d, jitter, p, seed)
+
+
+def component(check, data, name):
+    """Read the component table ``name`` of a raw scenario into a :class:`Component`."""
+    data = check.table(data, name, ("fmu", "step", "parameters", "timing"), required=("fmu", "step"))
+    fmu = check.string(data, "fmu", f"{name}.fmu", default="")
+    step = check.number(data, "step", f"{name}.step", positive=True)
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        check.problem(f"{name}.parameters", "must be a table")
+        parameters = {}
+    for key, value in parameters.items():
+        # a non-finite float (TOML inf, nan) is left to the typed parameter checks: i_max = inf is valid
+        if isinstance(value, (dict, list)):
+            check.problem(f"{name}.parameters.{key}", f"must be a number, string or boolean, got {value!r}")
+    timing = _timing(check, data["timing"], f"{name}.timing") if "timing" in data else Timing()
+    return Component(fmu=fmu, step=step, parameters=dict(parameters), timing=timing)
+
+
+def _end(check, value, key, components):
+    """``"component.variable"`` or ``"component"`` -> (component, variable or None)."""
+    name, dot, variable = value.partition(".") if isinstance(value, str) else ("", "", "")
+    if not NAME.fullmatch(name) or (dot and not variable):
+        check.problem(key, f"must be '<component>.<variable>' or '<component>', got {value!r}")
+        return None
+    if name not in components:
+        close = difflib.get_close_matches(name, components, n=1, cutoff=0.6)
+        hint = f"did you mean {close[0]!r}?" if close else f"the components are {', '.join(components)}"
+        check.problem(key, f"no component {name!r} ({hint})")
+        return None
+    return name, variable or None
+
+
+def connections(check, data, components):
+    """Read the ``connections`` array into :class:`Connection` tuples (the endpoints' components checked)."""
+    if not isinstance(data, list):
+        check.problem("connections", "must be an array of strings 'a.x -> b.y' or of tables {from, to}")
+        return ()
+    out = []
+    for i, item in enumerate(data):
+        key = f"connections[{i}]"
+        if isinstance(item, str):
+            match = _ARROW.match(item)
+            if not match:
+                check.problem(key, f"must read '<component>[.<variable>] -> <component>[.<variable>]', got {item!r}")
+                continue
+            ends, delay = match.groups(), None
+        else:
+            item = check.table(item, key, ("from", "to", "delay_steps"), required=("from", "to"))
+            ends = item.get("from", ""), item.get("to", "")
+            delay = check.integer(item, "delay_steps", f"{key}.delay_steps", default=None) \
+                if "delay_steps" in item else None
+        source, target = (_end(check, end, key, components) for end in ends)
+        if source is None or target is None:
+            continue
+        if (source[1] is None) != (target[1] is None):
+            check.problem(key, f"connects a variable to a whole component ({item!r}): name a variable at both "
+                               f"ends, or at neither (then inputs take the outputs of the same name)")
+            continue
+        if source[0] == target[0]:
+            check.problem(key, f"connects {source[0]} to itself")
+            continue
+        out.append(Connection(source[0], source[1], target[0], target[1], delay))
+    return tuple(out)
+
+
+def record(check, data, components):
+    """Read ``record``: ``"component.variable"`` or ``"component"`` (all its outputs) strings."""
+    if not isinstance(data, list) or not data:
+        check.problem("record", "must be a non-empty array of '<component>.<variable>' or '<component>' strings")
+        return None
+    out = []
+    for i, item in enumerate(data):
+        end = _end(check, item, f"record[{i}]", components)
+        if end is not None:
+            out.append(end)
+    return tuple(out)
