@@ -106,7 +106,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
         res = master.run(system, scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
-    res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller.model)
+    res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     return res
 
 

@@ -81,6 +81,11 @@ class Resolved:
         return self.components.get("controller")
 
     @property
+    def controller_model(self):
+        """The registered model of the component ``controller``, or None (none, or a foreign FMU)."""
+        return self.controller.model if self.controller else None
+
+    @property
     def law(self):
         """The controller's law module, or None for a foreign controller FMU."""
         model = self.controller.model if self.controller else None

@@ -3,11 +3,9 @@
 The JSON is strict (other tools parse it): a NaN or infinite value is written
 as null, and its dotted name and value are listed under ``non_finite``.
 
-A row at time t holds the plant outputs at t and the controller outputs in
-force from t on: the connected commands (``controller.i_m1``, ...) are the
-values *applied* to the plant over [t, t + h_p) (after any delay or Jacobi
-lag), and the other controller outputs (states, H_c) are those read at the
-latest controller sample t_k <= t.
+A row at time t holds each recorded output as its component last gave it
+(at its latest communication point <= t) and each recorded input as last
+set on it; see :mod:`orchestrator.cosim.master`.
 """
 import dataclasses
 import hashlib

@@ -246,17 +246,17 @@ def declared_set_point(controller):
 
     Parameters
     ----------
-    controller : FmuInstance
+    controller : FmuInstance or None
         The controller instance, whose model description is read (no FMI call is made).
 
     Returns
     -------
     list of float or None
         ``[q_ref1, q_ref2]`` [rad], the start values of the controller's
-        variables of these names; None if it lacks either of them.
+        variables of these names; None if it lacks either of them, or there is no controller.
     """
     names = ("q_ref1", "q_ref2")
-    if not all(n in controller.variables for n in names):
+    if controller is None or not all(n in controller.variables for n in names):
         return None
     return [float(controller.variables[n].start) for n in names]
 

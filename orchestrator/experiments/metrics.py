@@ -8,7 +8,7 @@ overshoot_l<i>         largest excursion past q*_i, in % of the step |q*_i - q_l
 settling_time_l<i>     first time after which |q_l_i - q*_i| stays within 2 % of the   s
                        step (NaN: not settled by the end of the run)
 iae_l<i>               integral of |q_l_i - q*_i| dt (trapezoidal)                     rad.s
-max_abs_i_m<i>         max |i_m_i| of the applied command                              A
+max_abs_i_m<i>         max |i_m_i| of the controller's command                         A
 tv_i_m<i>              total variation sum |i_m_i(t_{j+1}) - i_m_i(t_j)| (chattering)  A
 h_zeta_max_increase    largest rise max_{t2 >= t1} (S(t2) - S(t1)) of S = H + H_c:     J
                        a passivity violation caused by sampling (0 when S never rises)
@@ -18,6 +18,9 @@ converging             not diverged, finite controller states, and activity_rati
                        dying out
 diverged               the run stopped on a non-finite or runaway plant output         bool
 =====================  ==============================================================  =====
+
+A metric whose columns the scenario does not record (``record``) is left out;
+without the commands, ``activity_ratio`` and ``converging`` are None (unknown).
 
 Why ``activity_ratio``: from the paper's initial state, joint 1 needs far more
 than 20 s to reach q* (C1's slowest mode is -0.043/s), so the distance to q*
@@ -107,6 +110,8 @@ def compute(results, q_ref, model=None):
     t = table["time"].to_numpy()
     out = {}
     for i, (target, column) in enumerate(zip(q_ref or (), LINKS), start=1):
+        if column not in table:  # not recorded (``record``), or no plant of flexcosim's
+            continue
         q = table[column].to_numpy()
         error = q - target
         step = abs(target - q[0]) or 1.0
@@ -116,18 +121,23 @@ def compute(results, q_ref, model=None):
         out[f"settling_time_l{i}"] = settling_time(t, error, 0.02 * step)
         out[f"iae_l{i}"] = float(np.trapezoid(np.abs(error), t)) if len(t) > 1 else 0.0
     for i, column in enumerate(COMMANDS, start=1):
+        if column not in table:
+            continue
         u = table[column].to_numpy()
         out[f"max_abs_i_m{i}"] = float(np.max(np.abs(u)))
         out[f"tv_i_m{i}"] = float(np.abs(np.diff(u)).sum())
-    if "controller.H_c" in table:
+    if "controller.H_c" in table and "plant.H" in table:
         out["h_zeta_max_increase"] = largest_rise((table["plant.H"] + table["controller.H_c"]).to_numpy())
     states = [f"controller.{name}" for name in (model.states if model else ()) if f"controller.{name}" in table]
     finite = bool(np.isfinite(table[states].to_numpy()).all()) if states else True
-    middle = 0.5 * (t[0] + t[-1])
-    second, first = _tv(table[t >= middle]), _tv(table[t <= middle])
-    out["activity_ratio"] = second / first if first > 0 else (0.0 if second == 0 else math.inf)
-    dying_out = out["activity_ratio"] < CONVERGING_RATIO or second < 1e-9
-    out["converging"] = bool(not results.diverged and finite and dying_out)
+    if any(c in table for c in COMMANDS):
+        middle = 0.5 * (t[0] + t[-1])
+        second, first = _tv(table[t >= middle]), _tv(table[t <= middle])
+        out["activity_ratio"] = second / first if first > 0 else (0.0 if second == 0 else math.inf)
+        dying_out = out["activity_ratio"] < CONVERGING_RATIO or second < 1e-9
+        out["converging"] = bool(not results.diverged and finite and dying_out)
+    else:  # the commands are not recorded: whether the loop settles is unknown, not True
+        out["activity_ratio"] = out["converging"] = None
     out["diverged"] = bool(results.diverged)
     out["diverged_at"] = results.diverged_at
     return out

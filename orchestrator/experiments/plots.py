@@ -6,6 +6,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from fmus.signals import ANGLES, COMMANDS  # noqa: E402
 
+#: The columns each run figure draws.
+POSITIONS = tuple(f"plant.{s.name}" for s in ANGLES)
+CONTROL = tuple(f"controller.{s.name}" for s in COMMANDS)
+
 
 def _tex(name):
     """``q_l1`` -> ``$q_{l_1}$``, ``i_m2`` -> ``$i_{m_2}$``."""
@@ -28,8 +32,8 @@ def positions(results, path, q_ref=None):
     """Link and motor angles against time, with the set point dashed."""
     table = results.table
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for signal in ANGLES:
-        ax.plot(table["time"], table[f"plant.{signal.name}"], label=_tex(signal.name), lw=1.2,
+    for signal, column in zip(ANGLES, POSITIONS):
+        ax.plot(table["time"], table[column], label=_tex(signal.name), lw=1.2,
                 ls="-" if signal.name.startswith("q_l") else "--")
     for value in q_ref or ():
         ax.axhline(value, color="k", lw=0.6, ls=":")
@@ -45,8 +49,8 @@ def control(results, path, bounds=None):
     """Motor current commands against time, with the saturation bounds dotted."""
     table = results.table
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for i, signal in enumerate(COMMANDS, start=1):
-        ax.step(table["time"], table[f"controller.{signal.name}"], where="post", lw=1.0,
+    for i, (signal, column) in enumerate(zip(COMMANDS, CONTROL), start=1):
+        ax.step(table["time"], table[column], where="post", lw=1.0,
                 label=f"$u_{i}$ ({_tex(signal.name)})")
     for b in bounds or ():
         ax.axhline(b, color="k", lw=0.6, ls=":")

@@ -73,17 +73,25 @@ def _postprocess(res, resolved, out_dir, figures):
     """The metrics (into ``res.info``) and the figures; what failed, by name."""
     q_ref, failures = res.info["q_ref"], {}
     try:
-        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller.model)
+        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller_model)
     except Exception as error:  # noqa: BLE001 - reported by name, with the data kept
         failures["metrics"] = error
         res.info["metrics"] = {}
-    drawings = {f"{res.name}_positions.png": lambda path: plots.positions(res, path, q_ref),
-                f"{res.name}_control.png": lambda path: plots.control(res, path, resolved.saturation_bounds)}
-    for file_name, draw in drawings.items() if figures else ():
+    drawings = {f"{res.name}_positions.png": (plots.POSITIONS, lambda path: plots.positions(res, path, q_ref)),
+                f"{res.name}_control.png": (plots.CONTROL,
+                                            lambda path: plots.control(res, path, resolved.saturation_bounds))}
+    left_out = {}
+    for file_name, (columns, draw) in drawings.items() if figures else ():
+        missing = [c for c in columns if c not in res.table]
+        if missing:  # the scenario records other variables (``record``): said in the JSON, not an error
+            left_out[file_name] = f"not recorded: {', '.join(missing)}"
+            continue
         try:
             draw(out_dir / file_name)
         except Exception as error:  # noqa: BLE001 - as above
             failures[file_name] = error
+    if left_out:
+        res.info["figures_left_out"] = left_out
     return failures
 
 

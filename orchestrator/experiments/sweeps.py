@@ -131,7 +131,7 @@ def _finished(resolved, out_dir, key):
         if json.loads(meta.read_text()).get("spec_hash") != key:
             return None
         res = read(meta.with_suffix(".csv"), verify=True)  # a CSV cut short or replaced is not finished
-        return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller.model)
+        return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     except (OSError, ValueError, KeyError, AttributeError, TypeError):  # anything else than our own files
         return None
 
