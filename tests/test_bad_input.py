@@ -39,6 +39,23 @@ CASES = [
     ("FMU without its script", ["--set", 'plant.fmu="{no_script}"'],
      "NoScript.fmu is a PythonFMU 0.7.0 FMU without resources/FlexJointPlant_", (RUN,)),
     ("SSP into a folder", ["--format", "ssp"], "is a folder; an SSP export is one archive file", (EXPORT,)),
+    ("connection to no component", ["--set", 'connections=["plant.q_l1 -> robot.q_l1"]'],
+     "connections[0]: no component 'robot' (the components are plant, controller)", ALL),
+    ("connection without an arrow", ["--set", 'connections=["plant.q_l1 to controller.q_l1"]'],
+     "connections[0]: must read '<component>[.<variable>] -> <component>[.<variable>]'", ALL),
+    ("computation delay of a whole step", ["--set", "controller.timing.computation_delay=1.0"],
+     "controller.timing.computation_delay: must be >= 0 and < 1 (a fraction of the step), got 1.0", ALL),
+    ("jitter past the next sample", ["--set", "controller.timing.computation_delay=0.5",
+                                     "--set", "controller.timing.jitter=0.6"],
+     "controller.timing.jitter: must be >= 0 and < 0.5", ALL),
+    ("input connected twice", ["--set", 'connections=["plant -> controller", "plant.q_l2 -> controller.q_l1", '
+                                        '"controller -> plant"]'],
+     "controller input 'q_l1' is connected 2 times", (RUN,)),
+    ("units that differ", ["--set", 'connections=["plant.tau_1 -> controller.q_l1", "plant -> controller", '
+                                    '"controller -> plant"]'],
+     "plant.tau_1 -> controller.q_l1: the units differ, 'N.m' and 'rad'", (RUN,)),
+    ("recording nothing that exists", ["--set", 'record=["plant.q_l9"]'],
+     "record[0]: plant.q_l9: FlexJointPlant.fmu has no output or input of that name", (RUN,)),
 ]
 
 
