@@ -19,10 +19,10 @@ from .scenario import ScenarioError
 class _Part:
     """One component in the loop: its instance, its slots, its sources, its clock."""
 
-    def __init__(self, name, inst, n, lo):
+    def __init__(self, name, inst, n, lo, inputs):
         self.name, self.inst, self.n = name, inst, n
         self.outputs = inst.names("output")
-        self.inputs = inst.names("input")
+        self.inputs = inputs  # the connected ones (an input the model does not read may stay unconnected)
         self.lo, self.hi = lo, lo + len(self.outputs)
         self.read = inst.real_reader(self.outputs)
         self.write = inst.real_writer(self.inputs) if self.inputs else None
@@ -42,14 +42,16 @@ class Exchange:
         self.h, self.t0, self.jacobi = scenario.base_step, scenario.start_time, scenario.algorithm == "jacobi"
         self.source = scenario.source
         self.values, self.slot, self.parts = [], {}, {}
+        by_target = {(link.target, link.input): link for link in system.links}
         for name in scenario.names:
-            part = _Part(name, system.instance(name), scenario.multiple(name), len(self.values))
+            inst = system.instance(name)
+            inputs = [i for i in inst.names("input") if (name, i) in by_target]
+            part = _Part(name, inst, scenario.multiple(name), len(self.values), inputs)
             self.values += [math.nan] * len(part.outputs)
             self.slot.update({(name, o): part.lo + i for i, o in enumerate(part.outputs)})
             self.parts[name] = part
         self.order = [self.parts[n] for n in system.order]
         self.links = system.links
-        by_target = {(link.target, link.input): link for link in system.links}
         for part in self.parts.values():
             part.sources = [[self.slot[(by_target[(part.name, i)].source, by_target[(part.name, i)].output)], None]
                             for i in part.inputs]

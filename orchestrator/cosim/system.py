@@ -180,7 +180,21 @@ def links(scenario, instances):
     return out
 
 
-def _check_links(scenario, instances, links):
+def _required_inputs(resolved, name, inst):
+    """The inputs of a component that must be connected: all, unless its law says which it reads.
+
+    A registered law may define ``used_inputs(P)``: the PI-PBC that estimates its velocities
+    reads only the angles, and its rate inputs may then stay unconnected.
+    """
+    model = resolved.component(name).model
+    used = getattr(model.equations, "used_inputs", None) if model else None
+    if used is None:
+        return inst.names("input")
+    return [n for n in inst.names("input") if n in used(resolved.component(name).get(model.equations.Parameters))]
+
+
+def _check_links(resolved, instances, links):
+    scenario = resolved.scenario
     problems, where = [], f"{scenario.source}: connections"
     for link in links:
         ends = ((link.source, link.output, "output"), (link.target, link.input, "input"))
@@ -201,9 +215,10 @@ def _check_links(scenario, instances, links):
             problems.append(f"{where}: {link}: the units differ, {units[0]!r} and {units[1]!r}")
     targets = [(link.target, link.input) for link in links]
     for name, inst in instances.items():
+        required = _required_inputs(resolved, name, inst)
         for variable in inst.names("input"):
             count = targets.count((name, variable))
-            if count != 1:
+            if count > 1 or (count == 0 and variable in required):
                 what = "is not connected" if count == 0 else f"is connected {count} times"
                 problems.append(f"{scenario.source}: {name} input {variable!r} {what}")
     if problems:
@@ -298,7 +313,7 @@ def open_system(resolved, fmu_dir="build/fmus"):
             instances[role] = FmuInstance(paths[role], role)
         resolved_links = links(scenario, instances)
         _check_foreign_parameters(resolved, instances)
-        _check_links(scenario, instances, resolved_links)
+        _check_links(resolved, instances, resolved_links)
         feed = {name: feedthrough(inst) for name, inst in instances.items()}
         order = _order(scenario, resolved_links, feed)
         for role in scenario.names:
