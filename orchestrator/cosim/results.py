@@ -214,7 +214,7 @@ def write(results, folder):
 
     def write_csv(handle):
         hashing = _HashingWriter(handle)
-        results.table.to_csv(hashing, index=False, float_format="%.17g")
+        results.table.to_csv(hashing, index=False)  # the shortest repr that reads back exactly: 0.003
         results.info["csv"] = dict(rows=len(results.table), bytes=hashing.size, sha256=hashing.digest.hexdigest())
 
     try:

@@ -189,8 +189,8 @@ def write(out, fmu_dir="build/fmus", options=OPTIONS):
         folder = ensure_folder(out / model)
         shutil.copy2(path, folder / f"{model}.fmu")
         inputs, ref = reference(model, options)
-        _atomic_write(folder / f"{model}_in.csv", lambda h: inputs.to_csv(h, index=False, float_format="%.17g"))
-        _atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False, float_format="%.17g"))
+        _atomic_write(folder / f"{model}_in.csv", lambda h: inputs.to_csv(h, index=False))
+        _atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False))
         _atomic_write(folder / f"{model}_ref.opt",
                       lambda h: h.write("".join(f"{k},{v!r}\n" for k, v in options.items())))
         method, note = _METHODS[registry.model(model).kind]
