@@ -158,3 +158,40 @@ def test_a_name_that_would_make_odd_files_is_refused(name):
 def test_a_set_on_a_swept_key_is_refused():
     with pytest.raises(ScenarioError, match=r"step_study.toml: --set controller.step: this key is swept"):
         load(SCENARIOS / "step_study.toml", ["controller.step=0.1"])
+
+
+def test_a_bundle_axis_sets_its_keys_together_before_the_plain_keys():
+    """[[sweep.<axis>]] entries: each sets several keys at once (even a whole component), named by its label."""
+    pi = {"fmu": "PiPbc", "step": 0.001, "parameters": {"K_I1": 2.0}}
+    raw = with_(sweep={"controller.step": [0.001, 0.002],
+                       "law": [{"label": "pi", "controller": pi},
+                               {"label": "c1", "controller.parameters.alpha_l1": 0.5, "plant.step": 0.0005}]})
+    runs = expand(validate(raw, "my.toml"))
+    assert [values for values, _ in runs] == [{"controller.step": h, "law": law}
+                                              for h in (0.001, 0.002) for law in ("pi", "c1")]
+    second_pi = runs[2][1]
+    assert second_pi.component("controller").fmu == "PiPbc"
+    assert second_pi.component("controller").step == 0.002  # the plain key after the bundle's whole table
+    assert second_pi.component("controller").parameters == {"K_I1": 2.0}
+    c1 = runs[1][1]
+    assert c1.component("controller").parameters["alpha_l1"] == 0.5 and c1.component("plant").step == 0.0005
+
+
+@pytest.mark.parametrize("law, message", [
+    ([{"controller.step": 0.002}], "sweep.law[0].label: is required"),
+    ([{"label": "a"}, {"label": "a"}], "sweep.law[1].label: 'a' names an earlier entry too"),
+    ([{"label": "a"}, 0.5], "sweep.law: must hold values or tables"),
+    ([{"label": "a", "name": "x"}], "sweep.law[0].name: must be a dotted key of the scenario that can be swept"),
+])
+def test_bad_bundle_axes_are_named(law, message):
+    with pytest.raises(ScenarioError) as refused:
+        validate(with_(sweep={"law": law}), "my.toml")
+    assert any(message in p for p in refused.value.problems), refused.value.problems
+
+
+def test_a_key_inside_a_bundle_cannot_be_set_too(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text((SCENARIOS / "paper_c1.toml").read_text()
+                    + '\n[[sweep.law]]\nlabel = "slow"\n"controller.step" = 0.01\n')
+    with pytest.raises(ScenarioError, match=r"--set controller.step: this key is swept"):
+        load(path, ["controller.step=0.002"])

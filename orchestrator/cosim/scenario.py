@@ -46,6 +46,9 @@ Schema (every key is checked; unknown keys are errors)::
     [sweep]                        # optional: lists over dotted keys, run as their product
     "controller.step" = [0.001, 0.01]
     "controller.parameters.observer_method" = ["euler", "rk4"]
+    [[sweep.resolution]]           # a bundle axis: each entry sets its keys together (first, before
+    label = "1024 counts/rev"      # the plain keys; a key may be a whole component table), and its
+    "encoder.parameters.counts_q_l1" = 1024   # label names it in the summary
 
 Errors are collected, not raised one by one: :class:`ScenarioError` lists
 every problem, each naming the file and the key.
@@ -165,6 +168,26 @@ def _whole(ratio):
     return math.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-9 * ratio
 
 
+_DOTTED = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def _bundles(check, key, values):
+    """A bundle axis: tables that each set several dotted keys together, named by their ``label``."""
+    labels = []
+    for i, bundle in enumerate(values):
+        where = f"sweep.{key}[{i}]"
+        label = bundle.get("label")
+        if not isinstance(label, str) or not label:
+            check.problem(f"{where}.label", "is required: a non-empty string naming this entry in the summary")
+        elif label in labels:
+            check.problem(f"{where}.label", f"{label!r} names an earlier entry too")
+        labels.append(label)
+        for dotted in bundle:
+            if dotted != "label" and (not _DOTTED.fullmatch(dotted) or dotted.startswith(("sweep", "name"))):
+                check.problem(f"{where}.{dotted}", "must be a dotted key of the scenario that can be swept")
+    return tuple(dict(b) for b in values)
+
+
 def _sweep(check, data):
     data = check.table(data, "sweep", allowed=list(data) if isinstance(data, dict) else ())
     out = []
@@ -175,8 +198,33 @@ def _sweep(check, data):
         if key.startswith("sweep") or key == "name":
             check.problem(f"sweep.{key}", "cannot be swept")
             continue
-        out.append((key, tuple(values)))
+        bundled = [isinstance(v, dict) for v in values]
+        if any(bundled) and not all(bundled):
+            check.problem(f"sweep.{key}", "must hold values or tables ([[sweep.<axis>]] entries), not both")
+            continue
+        out.append((key, _bundles(check, key, values) if all(bundled) else tuple(values)))
     return tuple(out)
+
+
+def swept_keys(sweep):
+    """Every dotted key a sweep sets: its plain keys and the keys inside its bundle axes.
+
+    Parameters
+    ----------
+    sweep : tuple
+        :attr:`Scenario.sweep`.
+
+    Returns
+    -------
+    set of str
+    """
+    keys = set()
+    for key, values in sweep:
+        if values and isinstance(values[0], dict):
+            keys.update(k for bundle in values for k in bundle if k != "label")
+        else:
+            keys.add(key)
+    return keys
 
 
 def validate(raw, source="<scenario>"):
@@ -403,7 +451,7 @@ def load(path, overrides=()):
         raw = apply(raw, key, value, source=path)
         keys.append(key)
     scenario = validate(raw, path)
-    swept = [key for key in keys if key in dict(scenario.sweep)]
+    swept = [key for key in keys if key in swept_keys(scenario.sweep)]
     if swept:  # the sweep would set them again in every run: the override would do nothing
         raise ScenarioError([f"{path}: --set {key}: this key is swept ([sweep] sets it in every run); change "
                              f"its values in the scenario's [sweep] table instead" for key in swept])
@@ -434,14 +482,21 @@ def expand(scenario):
     """
     if not scenario.sweep:
         return [({}, scenario)]
-    keys = [k for k, _ in scenario.sweep]
     base = {k: v for k, v in scenario.raw.items() if k != "sweep"}
+    axes = [key for key, _ in scenario.sweep]
     runs = []
     for i, combo in enumerate(itertools.product(*(values for _, values in scenario.sweep))):
         source = f"{scenario.source} [sweep run {i}]"
         raw = base
-        for key, value in zip(keys, combo):
-            raw = apply(raw, key, value, source)
+        # bundles first (one may replace a whole component table), then the plain keys
+        for value in combo:
+            for dotted, v in (value.items() if isinstance(value, dict) else ()):
+                if dotted != "label":
+                    raw = apply(raw, dotted, v, source)
+        for key, value in zip(axes, combo):
+            if not isinstance(value, dict):
+                raw = apply(raw, key, value, source)
         raw = apply(raw, "name", f"{scenario.name}-{i:03d}", source)
-        runs.append((dict(zip(keys, combo)), validate(raw, source)))
+        values = {key: value["label"] if isinstance(value, dict) else value for key, value in zip(axes, combo)}
+        runs.append((values, validate(raw, source)))
     return runs
