@@ -61,7 +61,7 @@ def libcosim(resolved):
     with tempfile.TemporaryDirectory() as out:
         xml = export.osp(resolved, out, ROOT / "build" / "fmus")
         started = time.perf_counter()
-        osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": ["q_l1", "q_l2", "q_m1", "q_m2"]})
+        osp_run.run(xml, scenario.stop_time, scenario.base_step, {"plant": ["q_l1", "q_l2", "q_m1", "q_m2"]})
         return time.perf_counter() - started
 
 

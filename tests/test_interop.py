@@ -1,4 +1,5 @@
 """Foreign masters: libcosim runs the exported OSP system, fmpy reads and runs the SSP archive."""
+import copy
 import types
 import zipfile
 from pathlib import Path
@@ -9,15 +10,18 @@ import pytest
 from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd
 
+from orchestrator import api
 from orchestrator.cosim import master
-from orchestrator.interop import export, osp_run
 from orchestrator.cosim.instance import FmuInstance
 from orchestrator.cosim.resolve import resolve
-from orchestrator.cosim.scenario import load
+from orchestrator.cosim.scenario import load, validate
 from orchestrator.cosim.system import open_system
+from orchestrator.errors import FlexcosimError
+from orchestrator.interop import export, osp_run
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 Q = ["q_l1", "q_l2", "q_m1", "q_m2"]
+U = ["controller.i_m1", "controller.i_m2"]
 
 
 def jacobi_run(resolved, fmu_dir):
@@ -33,34 +37,130 @@ def test_libcosim_runs_the_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, 
                                                          "stop_time=2"]))
     scenario = resolved.scenario
     xml = export.osp(resolved, tmp_path, fmu_dir)
-    theirs = osp_run.run(xml, scenario.stop_time, scenario.plant.step, {"plant": Q, "controller": ["i_m1", "i_m2"]})
+    theirs = osp_run.run(xml, scenario.stop_time, scenario.base_step, {"plant": Q, "controller": ["i_m1", "i_m2"]})
     ours = jacobi_run(resolved, fmu_dir)
-    assert len(theirs) == len(ours) == scenario.plant_steps + 1
+    assert len(theirs) == len(ours) == scenario.base_steps + 1
     dq = np.abs(theirs[[f"plant.{q}" for q in Q]].to_numpy() - ours[[f"plant.{q}" for q in Q]].to_numpy()).max()
     print(f"{name} at h_c = {h_c}: max |dq| = {dq:.3e} rad")
     assert dq <= 1e-9
     # libcosim's observer shows no controller output before the first step (row 0); from then on the
     # commands are the ones flexcosim applies, to rounding
-    u = ["controller.i_m1", "controller.i_m2"]
-    assert np.allclose(theirs[u].to_numpy()[1:], ours[u].to_numpy()[1:], rtol=0, atol=1e-12)
-    assert np.all(theirs[u].to_numpy()[0] == 0.0)
+    assert np.allclose(theirs[U].to_numpy()[1:], ours[U].to_numpy()[1:], rtol=0, atol=1e-12)
+    assert np.all(theirs[U].to_numpy()[0] == 0.0)
+
+
+def _compare_three(theirs, ours):
+    """Max |difference| of the plant angles and of the encoder outputs; asserts the commands agree too."""
+    assert len(theirs) == len(ours)
+    angles, measured = [f"plant.{q}" for q in Q], [f"encoder.{q}" for q in Q]
+    dq = np.abs(theirs[angles].to_numpy() - ours[angles].to_numpy()).max()
+    dy = np.abs(theirs[measured].to_numpy() - ours[measured].to_numpy()).max()
+    assert np.allclose(theirs[U].to_numpy()[1:], ours[U].to_numpy()[1:], rtol=0, atol=1e-12)
+    assert np.all(theirs[U].to_numpy()[0] == 0.0)  # libcosim shows no command before the first step
+    return dq, dy
+
+
+THREE = {"plant": Q, "encoder": Q, "controller": ["i_m1", "i_m2"]}
+
+
+@pytest.mark.parametrize("h_c", [0.001, 0.002])
+def test_libcosim_runs_the_three_fmu_osp_export_like_the_jacobi_master(tmp_path, fmu_dir, h_c):
+    """Plant, 4096-count encoder and controller (enc_c1): libcosim equals flexcosim's jacobi, also with the
+    controller stepping every second base step (stepSize = 2 ms in the OSP file, the others at 1 ms)."""
+    scenario = api.load(SCENARIOS / "enc_c1.toml", {"master.algorithm": "jacobi", "stop_time": 2.0,
+                                                     "controller.step": h_c})
+    xml = export.osp(resolve(scenario), tmp_path, fmu_dir)
+    steps = {s.get("name"): s.get("stepSize") for s in ElementTree.parse(xml).iter(f"{{{export.OSP_NS}}}Simulator")}
+    assert steps == {"plant": None, "encoder": None, "controller": None if h_c == 0.001 else "0.002"}
+    theirs = osp_run.run(xml, scenario.stop_time, scenario.base_step, THREE)
+    ours = api.run(scenario, fmu_dir=fmu_dir).table
+    assert len(ours) == scenario.base_steps + 1
+    dq, dy = _compare_three(theirs, ours)
+    print(f"enc_c1 at h_c = {h_c}: max |dq| = {dq:.3e} rad, max |dy| = {dy:.3e} rad")
+    assert dq <= 1e-9 and dy <= 1e-9
+    counts = theirs["encoder.q_l1"].to_numpy() / (2 * np.pi / 4096)  # from q_start = 0, whole counts of 4096/rev
+    assert np.ptp(counts) > 50 and np.abs(counts - np.round(counts)).max() < 1e-6
+
+
+def test_libcosim_keeps_the_last_step_that_flexcosim_shortens(tmp_path, fmu_dir):
+    """A 3 ms controller over 0.5 s: flexcosim shortens its last step to end at stop_time and records the
+    commands it gives there; libcosim keeps the full step, so its last row still shows those of 0.498 s."""
+    scenario = api.load(SCENARIOS / "enc_c1.toml", {"master.algorithm": "jacobi", "stop_time": 0.5,
+                                                     "controller.step": 0.003})
+    xml = export.osp(resolve(scenario), tmp_path, fmu_dir)
+    theirs = osp_run.run(xml, scenario.stop_time, scenario.base_step, THREE)
+    ours = api.run(scenario, fmu_dir=fmu_dir).table
+    dq, dy = _compare_three(theirs[:-1], ours[:-1])
+    assert dq <= 1e-9 and dy <= 1e-9
+    last = [f"plant.{q}" for q in Q] + [f"encoder.{q}" for q in Q]
+    assert np.abs(theirs[last].to_numpy()[-1] - ours[last].to_numpy()[-1]).max() <= 1e-9
+    assert np.array_equal(theirs[U].to_numpy()[-1], theirs[U].to_numpy()[-3])  # t = 0.498 s
+    assert np.array_equal(ours[U].to_numpy()[-3], ours[U].to_numpy()[-2])
+    assert np.abs(ours[U].to_numpy()[-1] - ours[U].to_numpy()[-2]).min() > 1e-6
+
+
+def test_libcosim_runs_the_ssp_export_with_its_step_annotations(tmp_path, fmu_dir):
+    """The SSD gives the steps as OSP annotations; libcosim's SSP reader takes them, and the parameter
+    bindings (enc_c2's gains), and runs the controller at 2 ms like flexcosim's jacobi."""
+    scenario = api.load(SCENARIOS / "enc_c2.toml", {"master.algorithm": "jacobi", "stop_time": 1.0,
+                                                     "controller.step": 0.002})
+    archive = export.ssp(resolve(scenario), tmp_path / "c2.ssp", fmu_dir)
+    with zipfile.ZipFile(archive) as z:
+        ssd = ElementTree.fromstring(z.read("SystemStructure.ssd"))
+    hints = {c.get("name"): c.find(f".//{{{export.OSP_SSP_NS}}}StepSizeHint").get("value")
+             for c in ssd.iter(f"{{{export.SSD_NS}}}Component")}
+    assert hints == {"plant": "0.001", "encoder": "0.001", "controller": "0.002"}
+    assert ssd.find(f".//{{{export.OSP_SSP_NS}}}FixedStepAlgorithm").get("baseStepSize") == "0.001"
+    theirs = osp_run.run(archive, scenario.stop_time, scenario.base_step, THREE)
+    ours = api.run(scenario, fmu_dir=fmu_dir).table
+    dq, dy = _compare_three(theirs, ours)
+    print(f"enc_c2 from the SSP, h_c = 2 ms: max |dq| = {dq:.3e} rad, max |dy| = {dy:.3e} rad")
+    assert dq <= 1e-9 and dy <= 1e-9
 
 
 def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
-    resolved = resolve(load(SCENARIOS / "paper_c2.toml"))
+    resolved = resolve(load(SCENARIOS / "enc_c2.toml"))
     archive = export.ssp(resolved, tmp_path / "c2.ssp", fmu_dir)
     ssd = read_ssd(str(archive), validate=True)  # against the SSP 1.0 schemas that fmpy ships
     components = {c.name: c for c in ssd.system.elements}
     assert {n: c.source for n, c in components.items()} == {"plant": "resources/FlexJointPlant.fmu",
+                                                            "encoder": "resources/Encoder.fmu",
                                                             "controller": "resources/SatPbc.fmu"}
+    assert {(c.name, c.kind) for c in components["encoder"].connectors} >= {("q_l1_true", "input"), ("q_l1", "output")}
     assert {(c.name, c.kind) for c in components["controller"].connectors} >= {("q_l1", "input"), ("i_m1", "output")}
     links = {(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections}
-    assert links == {("plant", q, "controller", q) for q in Q} | {("controller", f"i_m{i}", "plant", f"i_m{i}")
-                                                                  for i in (1, 2)}
-    params = {p.name: p.value for b in components["controller"].parameterBindings
-              for s in b.parameterValues for p in s.parameters}
-    assert {k: params[k] for k in ("alpha_l1", "alpha_m2", "R_cl2", "observer_method")} == {
+    # "encoder -> controller" and "controller -> plant" are expanded to one connection per variable
+    assert links == ({("plant", q, "encoder", f"{q}_true") for q in Q} | {("encoder", q, "controller", q) for q in Q}
+                     | {("controller", f"i_m{i}", "plant", f"i_m{i}") for i in (1, 2)})
+    params = {c: {p.name: p.value for b in components[c].parameterBindings for s in b.parameterValues
+                  for p in s.parameters} for c in ("encoder", "controller")}
+    assert {k: params["controller"][k] for k in ("alpha_l1", "alpha_m2", "R_cl2", "observer_method")} == {
         "alpha_l1": "0.2", "alpha_m2": "1.0", "R_cl2": "40.0", "observer_method": "rk4"}
+    assert params["encoder"] == {f"counts_{q}": "4096.0" for q in Q}
+    with zipfile.ZipFile(archive) as z:
+        assert sorted(z.namelist()) == ["SystemStructure.ssd", "resources/Encoder.fmu",
+                                        "resources/FlexJointPlant.fmu", "resources/SatPbc.fmu"]
+
+
+def test_exports_refuse_delays_and_sampler_timing(tmp_path, fmu_dir):
+    """Neither format can delay a connection or time a sampler: both exports refuse, naming each, and write nothing."""
+    raw = copy.deepcopy(load(SCENARIOS / "enc_c1.toml").raw)
+    raw["connections"][4] = {"from": "encoder", "to": "controller", "delay_steps": 2}
+    raw["master"]["delay_steps"] = 1  # the connections from controller
+    raw["controller"]["timing"] = {"computation_delay": 0.5}
+    resolved = resolve(validate(raw, "enc.toml"))
+    for write, out in ((export.osp, tmp_path / "osp"), (export.ssp, tmp_path / "enc.ssp")):
+        with pytest.raises(FlexcosimError) as error:
+            write(resolved, out, fmu_dir)
+        message = str(error.value)
+        assert "enc.toml: controller.timing: computation_delay = 0.5: OSP and SSP systems cannot express" in message
+        for q in Q:
+            assert f"enc.toml: connections: encoder.{q} -> controller.{q} (delay_steps = 2): OSP and SSP" in message
+        for i in (1, 2):
+            assert f"controller.i_m{i} -> plant.i_m{i} (delay_steps = 1): OSP and SSP systems cannot express a " \
+                   f"delay (master.delay_steps = 1 delays" in message
+        assert "plant.q_l1 -> encoder" not in message
+        assert not out.exists()
 
 
 def test_exports_write_the_start_and_stop_time_and_ieee_values(tmp_path, fmu_dir):
@@ -89,12 +189,14 @@ def _parameter_set(archive):
     return types.SimpleNamespace(parameters=parameters)
 
 
-def test_fmpy_simulate_ssp_is_jacobi_from_zero_connectors(tmp_path, fmu_dir):
+@pytest.mark.parametrize("name", ["paper_c2", "enc_c2"])
+def test_fmpy_simulate_ssp_is_jacobi_from_zero_connectors(tmp_path, fmu_dir, name):
     """simulate_ssp starts every connector at 0 instead of the initial outputs. Where those are 0 (set
-    point q* = 0, robot at rest there, a push on link 1), it runs exactly as flexcosim's jacobi."""
+    point q* = 0, robot at rest there, a push on link 1), it runs exactly as flexcosim's jacobi, with or
+    without the encoder between plant and controller."""
     sets = ["master.algorithm=jacobi", "stop_time=2", "controller.parameters.q_ref1=0.0",
             "controller.parameters.q_ref2=0.0", "plant.parameters.dq_l1_0=0.5"]
-    resolved = resolve(load(SCENARIOS / "paper_c2.toml", sets))
+    resolved = resolve(load(SCENARIOS / f"{name}.toml", sets))
     archive = export.ssp(resolved, tmp_path / "push.ssp", fmu_dir)
     theirs = simulate_ssp(str(archive), stop_time=2.0, step_size=1e-3, parameter_set=_parameter_set(archive))
     ours = jacobi_run(resolved, fmu_dir)

@@ -1,44 +1,119 @@
 """Export a scenario's system for other FMI tools: an OSP folder (libcosim) or an SSP 1.0 archive.
 
-Both carry the FMUs, every connection and the scenario's parameter values.
-Neither format can express the master's ``gauss-seidel`` ordering or a
-``delay_steps``: libcosim's fixed-step algorithm (and fmpy's SSP simulator) is
-Jacobi. Exporting a gauss-seidel scenario therefore says that the exported
-system runs as ``master.algorithm = "jacobi"``, and a delay is an error.
+Both carry every component (its FMU, parameter values and communication
+step) and every connection, whole-component connections expanded as
+flexcosim runs them (:func:`orchestrator.cosim.system.links`). The base step
+is the smallest step; a component's own step is OSP's ``stepSize`` where it
+differs from it. SSP 1.0 has no step sizes (``DefaultExperiment`` has only
+start and stop times), so the SSD gives them as OSP's annotations, which
+libcosim's SSP reader takes and other tools may ignore: ``osp:StepSizeHint``
+on every component and ``osp:FixedStepAlgorithm baseStepSize`` on the
+default experiment.
+
+Neither format can express the master's ``gauss-seidel`` ordering, a
+connection's ``delay_steps`` or a component's sampler ``timing``:
+libcosim's fixed-step algorithm (and fmpy's SSP simulator) is Jacobi.
+Exporting a gauss-seidel scenario therefore says that the exported system
+runs as ``master.algorithm = "jacobi"``; a delay or a timing is an error.
 """
+import dataclasses
 import math
 import shutil
 import zipfile
 from pathlib import Path
-from xml.etree.ElementTree import Element, SubElement, indent, tostring
+from xml.etree.ElementTree import Element, SubElement, indent, register_namespace, tostring
 
-from ..errors import FlexcosimError
-from ..cosim.resolve import ROLES
 from ..cosim.results import _atomic_write, ensure_folder
 from ..cosim.system import open_system
+from ..errors import FlexcosimError
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+OSP_SSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"  # the osp: annotations of an SSD
+OSP_ANNOTATION = "com.opensimulationplatform"
 
 
-def _system_facts(resolved, fmu_dir):
-    """Links, FMU paths and typed parameters, checked by opening the system once."""
+@dataclasses.dataclass(frozen=True)
+class Part:
+    """What an export writes of one component.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        Its FMU file.
+    step : float
+        Its communication step [s].
+    parameters : list
+        ``(name, type, value)`` of each parameter value the scenario sets.
+    connectors : list
+        ``(name, causality, unit)`` of each of its Real inputs and outputs.
+    """
+
+    path: Path
+    step: float
+    parameters: list
+    connectors: list
+
+
+def _refusals(scenario, links):
+    """What OSP and SSP cannot express: each non-ideal sampler timing and each delayed connection."""
+    problems = []
+    for name in scenario.names:
+        timing = scenario.component(name).timing
+        if not timing.ideal:
+            given = ", ".join(f"{key} = {getattr(timing, key)!r}"
+                              for key in ("computation_delay", "jitter", "drop_probability") if getattr(timing, key))
+            problems.append(f"{scenario.source}: {name}.timing: {given}: OSP and SSP systems cannot express a "
+                            f"sampler's computation delay, jitter or drops")
+    for link in links:
+        if link.delay:
+            master = (f" (master.delay_steps = {scenario.delay_steps} delays the connections from controller "
+                      f"that give no delay_steps)" if scenario.delay_steps and link.source == "controller" else "")
+            problems.append(f"{scenario.source}: connections: {link}: OSP and SSP systems cannot express a "
+                            f"delay{master}")
+    return problems
+
+
+def _part(instance, resolved_component, step):
+    """The :class:`Part` of one opened component."""
+    parameters = [(name, instance.variables[name].type, value) for name, value in resolved_component.values.items()]
+    connectors = [(v.name, v.causality, v.unit) for v in instance.variables.values()
+                  if v.causality in ("input", "output") and v.type == "Real"]
+    return Part(instance.path, step, parameters, connectors)
+
+
+def system_facts(resolved, fmu_dir):
+    """The links and components of a scenario's system, checked by opening it once.
+
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved.
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built.
+
+    Returns
+    -------
+    links : list of Link
+        Every connection, whole components expanded (:attr:`orchestrator.cosim.system.System.links`).
+    parts : dict
+        Component name -> :class:`Part`, in the order of the scenario.
+
+    Raises
+    ------
+    FlexcosimError
+        A component's sampler timing or a connection's delay (listing each), or a scenario or FMU problem.
+    """
     scenario = resolved.scenario
-    if scenario.delay_steps:
-        raise FlexcosimError(f"{scenario.source}: master.delay_steps = {scenario.delay_steps}: OSP and SSP "
-                             f"systems cannot express a delay")
     with open_system(resolved, fmu_dir) as system:
-        facts = dict(links=list(system.links), paths={}, parameters={}, connectors={})
-        for role in ROLES:
-            inst = system.instance(role)
-            facts["paths"][role] = inst.path
-            facts["parameters"][role] = [(name, inst.variables[name].type, value)
-                                         for name, value in resolved.component(role).values.items()]
-            facts["connectors"][role] = [(v.name, v.causality, v.unit) for v in inst.variables.values()
-                                         if v.causality in ("input", "output") and v.type == "Real"]
-    return facts
+        problems = _refusals(scenario, system.links)
+        if problems:
+            raise FlexcosimError("\n  ".join(["the system cannot be exported:"] + problems))
+        parts = {name: _part(inst, resolved.component(name), scenario.component(name).step)
+                 for name, inst in system.instances.items()}
+        return list(system.links), parts
 
 
 def _text(value, kind):
@@ -69,87 +144,103 @@ def osp(resolved, out, fmu_dir="build/fmus"):
     Returns
     -------
     pathlib.Path
-        The XML file.
+        The XML file: ``BaseStepSize`` the smallest step, one ``Simulator`` per
+        component (with ``stepSize`` where its step differs) and one
+        ``VariableConnection`` per connected variable.
 
     Raises
     ------
     FlexcosimError
-        A delay (no OSP equivalent), or a scenario or FMU problem.
+        A delay or a sampler timing (no OSP equivalent), or a scenario or FMU problem.
     """
     scenario = resolved.scenario
-    facts = _system_facts(resolved, fmu_dir)
+    links, parts = system_facts(resolved, fmu_dir)
     out = ensure_folder(out)
     root = Element("OspSystemStructure", {"xmlns": OSP_NS, "version": "0.1"})
     SubElement(root, "StartTime").text = repr(scenario.start_time)
-    SubElement(root, "BaseStepSize").text = repr(scenario.plant.step)
+    SubElement(root, "BaseStepSize").text = repr(scenario.base_step)
     SubElement(root, "Algorithm").text = "fixedStep"
     simulators = SubElement(root, "Simulators")
-    for role in ROLES:
-        path = facts["paths"][role]
-        shutil.copy2(path, out / path.name)
-        sim = SubElement(simulators, "Simulator", {"name": role, "source": path.name,
-                                                   "stepSize": repr(getattr(scenario, role).step)})
+    for name, part in parts.items():
+        shutil.copy2(part.path, out / part.path.name)
+        own = {"stepSize": repr(part.step)} if part.step != scenario.base_step else {}
+        sim = SubElement(simulators, "Simulator", {"name": name, "source": part.path.name, **own})
         values = SubElement(sim, "InitialValues")
-        for name, kind, value in facts["parameters"][role]:
-            SubElement(SubElement(values, "InitialValue", {"variable": name}), kind,
+        for variable, kind, value in part.parameters:
+            SubElement(SubElement(values, "InitialValue", {"variable": variable}), kind,
                        {"value": _text(value, kind)})
     connections = SubElement(root, "Connections")
-    for src_role, src, dst_role, dst in facts["links"]:
+    for link in links:
         c = SubElement(connections, "VariableConnection")
-        SubElement(c, "Variable", {"simulator": src_role, "name": src})
-        SubElement(c, "Variable", {"simulator": dst_role, "name": dst})
+        SubElement(c, "Variable", {"simulator": link.source, "name": link.output})
+        SubElement(c, "Variable", {"simulator": link.target, "name": link.input})
     target = out / "OspSystemStructure.xml"
     target.write_bytes(_xml(root))
     return target
 
 
-def ssd_tree(scenario, facts):
+def _q(ns, tag):
+    return f"{{{ns}}}{tag}"
+
+
+def _osp_annotation(parent, tag, attributes):
+    """``<ssd:Annotations>`` with OSP's one annotation ``<osp:tag .../>``, for libcosim's SSP reader; returns it."""
+    annotation = SubElement(SubElement(parent, _q(SSD_NS, "Annotations")), _q(SSC_NS, "Annotation"),
+                            {"type": OSP_ANNOTATION})
+    return SubElement(annotation, _q(OSP_SSP_NS, tag), attributes)
+
+
+def _ssd_component(elements, scenario, name, part):
+    """One ``ssd:Component``: its connectors, parameter values and step (``osp:StepSizeHint``)."""
+    comp = SubElement(elements, _q(SSD_NS, "Component"), {
+        "name": name, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{part.path.name}"})
+    connectors = SubElement(comp, _q(SSD_NS, "Connectors"))
+    for variable, causality, unit in part.connectors:
+        c = SubElement(connectors, _q(SSD_NS, "Connector"), {"name": variable, "kind": causality})
+        SubElement(c, _q(SSC_NS, "Real"), {"unit": unit} if unit else {})
+    if part.parameters:
+        binding = SubElement(SubElement(comp, _q(SSD_NS, "ParameterBindings")), _q(SSD_NS, "ParameterBinding"))
+        pset = SubElement(SubElement(binding, _q(SSD_NS, "ParameterValues")), _q(SSV_NS, "ParameterSet"),
+                          {"version": "1.0", "name": f"{scenario.name}_{name}"})
+        params = SubElement(pset, _q(SSV_NS, "Parameters"))
+        for variable, kind, value in part.parameters:
+            SubElement(SubElement(params, _q(SSV_NS, "Parameter"), {"name": variable}), _q(SSV_NS, kind),
+                       {"value": _text(value, kind)})
+    _osp_annotation(comp, "StepSizeHint", {"value": repr(part.step)})
+
+
+def ssd_tree(scenario, links, parts):
     """The SystemStructure.ssd element tree (SSP 1.0) of a scenario.
 
     Parameters
     ----------
     scenario : Scenario
-        The validated scenario: its name, start and stop time [s].
-    facts : dict
-        What :func:`_system_facts` found by opening the system: ``links``
-        (``(from_role, from_name, to_role, to_name)`` tuples), ``paths``
-        (role -> FMU file), ``parameters`` (role -> ``(name, type, value)``)
-        and ``connectors`` (role -> ``(name, causality, unit)`` of its Real
-        inputs and outputs).
+        The validated scenario: its name, start and stop time [s] and base step.
+    links : list of Link
+        The connections, as :func:`system_facts` gives them.
+    parts : dict
+        Component name -> :class:`Part`, as :func:`system_facts` gives them.
 
     Returns
     -------
     xml.etree.ElementTree.Element
-        The ``SystemStructureDescription`` root: one component per role with
-        its connectors and parameter values, the connections, and the default
-        experiment.
+        The ``SystemStructureDescription`` root: one component per
+        component of the scenario with its connectors, parameter values and
+        step, the connections, and the default experiment with the base step.
     """
-    q = lambda ns, tag: f"{{{ns}}}{tag}"  # noqa: E731
-    root = Element(q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": scenario.name})
-    system = SubElement(root, q(SSD_NS, "System"), {"name": scenario.name})
-    elements = SubElement(system, q(SSD_NS, "Elements"))
-    for role in ROLES:
-        path = facts["paths"][role]
-        comp = SubElement(elements, q(SSD_NS, "Component"), {
-            "name": role, "type": "application/x-fmu-sharedlibrary", "source": f"resources/{path.name}"})
-        connectors = SubElement(comp, q(SSD_NS, "Connectors"))
-        for name, causality, unit in facts["connectors"][role]:
-            c = SubElement(connectors, q(SSD_NS, "Connector"), {"name": name, "kind": causality})
-            SubElement(c, q(SSC_NS, "Real"), {"unit": unit} if unit else {})
-        if facts["parameters"][role]:
-            binding = SubElement(SubElement(comp, q(SSD_NS, "ParameterBindings")), q(SSD_NS, "ParameterBinding"))
-            pset = SubElement(SubElement(binding, q(SSD_NS, "ParameterValues")), q(SSV_NS, "ParameterSet"),
-                              {"version": "1.0", "name": f"{scenario.name}_{role}"})
-            params = SubElement(pset, q(SSV_NS, "Parameters"))
-            for name, kind, value in facts["parameters"][role]:
-                SubElement(SubElement(params, q(SSV_NS, "Parameter"), {"name": name}), q(SSV_NS, kind),
-                           {"value": _text(value, kind)})
-    connections = SubElement(system, q(SSD_NS, "Connections"))
-    for src_role, src, dst_role, dst in facts["links"]:
-        SubElement(connections, q(SSD_NS, "Connection"), {"startElement": src_role, "startConnector": src,
-                                                          "endElement": dst_role, "endConnector": dst})
-    SubElement(root, q(SSD_NS, "DefaultExperiment"), {"startTime": repr(scenario.start_time),
-                                                      "stopTime": repr(scenario.stop_time)})
+    root = Element(_q(SSD_NS, "SystemStructureDescription"), {"version": "1.0", "name": scenario.name})
+    system = SubElement(root, _q(SSD_NS, "System"), {"name": scenario.name})
+    elements = SubElement(system, _q(SSD_NS, "Elements"))
+    for name, part in parts.items():
+        _ssd_component(elements, scenario, name, part)
+    connections = SubElement(system, _q(SSD_NS, "Connections"))
+    for link in links:
+        SubElement(connections, _q(SSD_NS, "Connection"), {"startElement": link.source, "startConnector": link.output,
+                                                           "endElement": link.target, "endConnector": link.input})
+    experiment = SubElement(root, _q(SSD_NS, "DefaultExperiment"), {"startTime": repr(scenario.start_time),
+                                                                    "stopTime": repr(scenario.stop_time)})
+    algorithm = _osp_annotation(experiment, "Algorithm", {})
+    SubElement(algorithm, _q(OSP_SSP_NS, "FixedStepAlgorithm"), {"baseStepSize": repr(scenario.base_step)})
     return root
 
 
@@ -173,24 +264,23 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
     Raises
     ------
     FlexcosimError
-        A delay (no SSP equivalent), ``out`` an existing folder, or a scenario, FMU or file problem.
+        A delay or a sampler timing (no SSP equivalent), ``out`` an existing folder, or a scenario, FMU or
+        file problem.
     """
-    from xml.etree.ElementTree import register_namespace
-
     scenario = resolved.scenario
     out = Path(out)
     if out.is_dir():
         raise FlexcosimError(f"{out} is a folder; an SSP export is one archive file, e.g. {out / scenario.name}.ssp")
-    facts = _system_facts(resolved, fmu_dir)
-    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS)):
+    links, parts = system_facts(resolved, fmu_dir)
+    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_SSP_NS)):
         register_namespace(prefix, ns)
     ensure_folder(out.parent)
 
     def write(handle):
         with zipfile.ZipFile(handle, "w", zipfile.ZIP_DEFLATED) as z:
-            z.writestr("SystemStructure.ssd", _xml(ssd_tree(scenario, facts)))
-            for role in ROLES:
-                z.write(facts["paths"][role], f"resources/{facts['paths'][role].name}")
+            z.writestr("SystemStructure.ssd", _xml(ssd_tree(scenario, links, parts)))
+            for path in sorted({part.path for part in parts.values()}):
+                z.write(path, f"resources/{path.name}")
 
     try:
         _atomic_write(out, write, mode="wb")

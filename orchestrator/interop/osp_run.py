@@ -1,8 +1,10 @@
-"""Run an exported OSP system in libcosim (libcosimpy) and tabulate it like flexcosim's results.
+"""Run an exported system in libcosim (libcosimpy) and tabulate it like flexcosim's results.
 
-libcosim's observer samples each simulator after its step and before the
-values are transferred, so at time t it shows the plant's ``tau`` of the
-command applied *up to* t; the angles and the controller outputs are those at
+Any number of simulators: each steps at its own multiple of the base step,
+and libcosim's observer sees a simulator's values when its own step ends.
+It samples them after the step and before the values are transferred, so
+at time t it shows the plant's ``tau`` of the command applied *up to* t; the
+angles, the encoder's measurements and the controller outputs are those at
 t, as in flexcosim's table.
 """
 import pandas as pd
@@ -10,27 +12,41 @@ import pandas as pd
 from ..errors import FlexcosimError
 
 
+def _execution(path):
+    """A libcosim execution of an OSP system structure or of an SSP archive (its steps from its annotations)."""
+    from libcosimpy.CosimExecution import CosimExecution
+
+    if str(path).endswith(".ssp"):
+        return CosimExecution.from_ssp_file(str(path))
+    return CosimExecution.from_osp_config_file(str(path))
+
+
 def run(xml_path, stop_time, base_step, variables):
     """Simulate ``stop_time`` seconds; ``variables`` maps simulator name -> Real variable names.
 
     Values are read with a last-value observer before the first step and
     after each base step; in the first row, before any step, libcosim shows
-    0 for the controller's commands.
+    0 for the controller's commands (the plant's and the encoder's outputs
+    are there already).
 
     Parameters
     ----------
     xml_path : path-like
         An ``OspSystemStructure.xml``, e.g. from
-        :func:`orchestrator.interop.export.osp`.
+        :func:`orchestrator.interop.export.osp`, or an ``.ssp`` archive from
+        :func:`orchestrator.interop.export.ssp` (libcosim reads its steps
+        from the ``osp:`` annotations; an SSD without a step size crashed
+        libcosimpy 0.0.6).
     stop_time : float
         Simulated duration [s]: ``round(stop_time / base_step)`` base steps.
     base_step : float
-        The system's ``BaseStepSize`` [s] (the plant's step in an export of
-        :func:`~orchestrator.interop.export.osp`); libcosim steps by the
-        XML's value, this one sets the row count and the ``time`` column.
+        The system's base step [s] (the smallest step in an export of
+        :mod:`~orchestrator.interop.export`); libcosim steps by the file's
+        value, this one sets the row count and the ``time`` column.
     variables : dict
-        Simulator name (``"plant"``, ``"controller"``) -> list of the names of
-        its Real variables to record.
+        Simulator name (e.g. ``"plant"``, ``"encoder"``, ``"controller"``) ->
+        list of the names of its Real variables to record; any number of
+        simulators.
 
     Returns
     -------
@@ -47,13 +63,12 @@ def run(xml_path, stop_time, base_step, variables):
         A simulator or variable name is not in the system.
     """
     try:
-        from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError:
         raise FlexcosimError("libcosimpy is not installed: pip install libcosimpy") from None
     log_output_level(CosimLogLevel.WARNING)
-    execution = CosimExecution.from_osp_config_file(str(xml_path))
+    execution = _execution(xml_path)
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
     index = {info.name.decode(): info.index for info in execution.slave_infos()}
