@@ -21,6 +21,10 @@ BASELINE = {
     "SatIntPbc": {"q_l1": -0.9, "q_l2": 1.1, "q_m1": -1.03, "q_m2": 0.96},
     "Encoder": {"q_l1_true": 0.3, "q_l2_true": -0.2, "q_m1_true": 0.1, "q_m2_true": 0.4},
 }
+#: Parameters under which each model is observed (default: its defaults alone). One model description serves
+#: every parameter value, so it declares the union: the PI-PBC's velocities read its rate inputs when
+#: measured and its angles when estimated.
+VARIANTS = {"PiPbc": [{"velocity_source": source} for source in ("measured", "difference", "filtered")]}
 #: Changes beyond a shift of each input: a non-finite command sets the plant's fault at once.
 EXTRA_CHANGES = {"FlexJointPlant": [("i_m1", math.nan), ("i_m2", math.nan)]}
 
@@ -63,22 +67,27 @@ def test_model_description_lists_exactly_the_declared_inputs(fmu_of, model, fmi)
 @pytest.mark.parametrize("fmi", FMI_VERSIONS)
 @pytest.mark.parametrize("model", list(MODELS))
 def test_declared_feedthrough_is_what_the_fmu_computes(fmu_of, model, fmi):
-    """Change one input, read without a step: what changes is declared, and every declared pair shows."""
+    """Change one input, read without a step: what changes is declared, and every declared pair shows.
+
+    "Shows" under at least one of the model's :data:`VARIANTS`; under each, nothing undeclared changes.
+    """
     declared = MODELS[model].feedthrough
     outputs, baseline = list(declared), BASELINE[model]
     assert list(baseline) == list(names(MODELS[model].input_signals))
     shown = set()
-    with FmuInstance(fmu_of(model, fmi), f"{model}_feedthrough") as fmu:
-        fmu.initialize()
-        for stepped in (False, True):  # at the start, then after a step (states moved, the encoder counts)
-            fmu.set(list(baseline), list(baseline.values()))
-            if stepped:
-                fmu.step(0.0, 0.01)
-            for name, value in changes(model):
+    for parameters in VARIANTS.get(model, [{}]):
+        with FmuInstance(fmu_of(model, fmi), f"{model}_feedthrough") as fmu:
+            fmu.initialize(parameters)
+            for stepped in (False, True):  # at the start, then after a step (states moved, the encoder counts)
                 fmu.set(list(baseline), list(baseline.values()))
-                before = fmu.get(outputs)
-                fmu.set([name], [value])
-                changed = {o for o, b, a in zip(outputs, before, fmu.get(outputs)) if a != b}
-                assert all(name in declared[o] for o in changed), f"{name} = {value} changed {sorted(changed)}"
-                shown |= {(o, name) for o in changed}
+                if stepped:
+                    fmu.step(0.0, 0.01)
+                for name, value in changes(model):
+                    fmu.set(list(baseline), list(baseline.values()))
+                    before = fmu.get(outputs)
+                    fmu.set([name], [value])
+                    changed = {o for o, b, a in zip(outputs, before, fmu.get(outputs)) if a != b}
+                    assert all(name in declared[o] for o in changed), \
+                        f"{parameters}: {name} = {value} changed {sorted(changed)}"
+                    shown |= {(o, name) for o in changed}
     assert shown == {(o, i) for o, inputs in declared.items() for i in inputs}

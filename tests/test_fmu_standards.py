@@ -9,8 +9,9 @@ from fmpy.validation import validate_fmu
 
 from orchestrator.registry import MODELS
 
-#: Variables whose quantity the paper gives no unit (see fmus/controller/sat_int_pbc.py).
-UNITLESS = {"sigma1", "sigma2", "observer_method"}
+#: Variables whose quantity the paper gives no unit (see fmus/controller/sat_int_pbc.py), and the String
+#: parameters.
+UNITLESS = {"sigma1", "sigma2", "observer_method", "velocity_source"}
 
 
 @pytest.mark.parametrize("model", list(MODELS))

@@ -15,6 +15,11 @@ reference simulator and the linear analysis use:
   ``control`` and ``storage`` read (direct feedthrough);
 - ``gain_conditions(P, plant)``: the proposition's conditions as margins.
 
+A law that can estimate its velocities (the PI-PBC) also gives
+``VELOCITY_SIGNALS``, the velocities it uses, which the FMU reports after H_c
+(``control`` takes them as the last entries of ``y``), and
+``used_inputs(P)``, the inputs it reads with parameters ``P``.
+
 :mod:`fmus.controller.interface` assembles the output vector from these and
 declares the observer's options.
 """

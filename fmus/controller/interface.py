@@ -27,9 +27,14 @@ class ObserverOptions:
         require(self, ("max_step",))
 
 
+def velocity_signals(law):
+    """The velocities a law reports as outputs: its ``VELOCITY_SIGNALS`` (a law that may estimate them), else none."""
+    return getattr(law, "VELOCITY_SIGNALS", ())
+
+
 def output_signals(law):
-    """The controller's outputs: the commands, the states, H_c (the order of :func:`outputs`)."""
-    return COMMANDS + law.STATE_SIGNALS + (H_C,)
+    """The controller's outputs: the commands, the states, H_c, the velocities (the order of :func:`outputs`)."""
+    return COMMANDS + law.STATE_SIGNALS + (H_C,) + velocity_signals(law)
 
 
 def options(law):
@@ -52,5 +57,10 @@ def feedthrough(law):
 
 
 def outputs(law, P, x_c, y):
-    """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y``."""
-    return (*law.control(P, x_c, y), *x_c, law.storage(P, x_c, y))
+    """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y``.
+
+    A law with velocity outputs takes the velocities it uses as the last entries of ``y``, measured
+    or estimated; they are reported as they are.
+    """
+    n_v = len(velocity_signals(law))
+    return (*law.control(P, x_c, y), *x_c, law.storage(P, x_c, y), *y[len(y) - n_v:])
