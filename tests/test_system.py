@@ -420,17 +420,11 @@ def run_by_hand(paths, n_steps, h, h_c, timing, jacobi=False, nominal=False):
         ctrl.close()
 
 
-JACOBI_JITTER_REASON = (
-    "master bug: under jacobi with jitter and no computation delay, the command read at s_k reaches the "
-    "plant only at the next grid point after s_k (exchange.py publishes the sampler after the members' "
-    "inputs are set), not at a_k = s_k as the timing section says; with d > 0 it does reach it at a_k")
-
-
 @pytest.mark.parametrize("algorithm, timing", [
     ("gauss-seidel", dict(computation_delay=0.25, jitter=0.2, drop_probability=0.2, seed=2)),
     ("gauss-seidel", dict(jitter=0.5, drop_probability=0.1, seed=7)),
     ("jacobi", dict(computation_delay=0.25, jitter=0.2, drop_probability=0.2, seed=2)),
-    pytest.param("jacobi", dict(jitter=0.5, seed=7), marks=pytest.mark.xfail(strict=True, reason=JACOBI_JITTER_REASON)),
+    ("jacobi", dict(jitter=0.5, seed=7)),
 ])
 def test_jitter_and_drops_match_the_fmus_stepped_by_hand(cosim, fmu_paths, algorithm, timing):
     h, h_c, stop = 0.001, 0.002, 0.2
@@ -489,10 +483,7 @@ def test_a_record_of_a_variable_that_does_not_exist_is_refused(cosim):
     ({"computation_delay": 0.6, "jitter": 0.5}, "jitter", "< 0.4"),
     ({"jitter": 1.0}, "jitter", "< 1"),
     ({"computation_delay": 0.9, "jitter": 0.1}, "jitter", "< 0.1"),
-    pytest.param({"computation_delay": 0.7, "jitter": 0.3}, "jitter", "< 0.3", marks=pytest.mark.xfail(
-        strict=True, reason="schema bug: jitter < 1 - d is checked in floating point, 1 - 0.7 = 0.30000000000000004 "
-                            "> 0.3, so d + J = 1 is accepted (also d = 0.18, 0.41, 0.42, 0.43, 0.57, ... with "
-                            "J = 1 - d)")),
+    ({"computation_delay": 0.7, "jitter": 0.3}, "jitter", "< 0.3"),  # 1 - 0.7 rounds above 0.3: the sum is checked
 ])
 def test_timing_that_would_reorder_samples_and_commands_is_refused_naming_the_key(timing, key, bound):
     raw = system(stop=0.01)
@@ -588,15 +579,8 @@ def test_one_delayed_connection_breaks_a_loop_inside_a_larger_system(cosim):
     assert np.all(np.diff(b) == OFFSET_A + OFFSET_B)
 
 
-# --- findings: delays across off-grid exchanges ---------------------------------------------------
+# --- delays across off-grid exchanges ---------------------------------------------------
 
-OFF_GRID_DELAY_REASON = (
-    "master bug: a source read at an off-grid instant (a_k or s_k of a timed component) overwrites the newest "
-    "entry of its delayed connections' queues (Exchange._read sets queue[-1]), so a target gets the value "
-    "of that off-grid instant instead of the value of d of the source's steps ago")
-
-
-@pytest.mark.xfail(strict=True, reason=OFF_GRID_DELAY_REASON)
 def test_a_measurement_delay_with_a_computation_delay_feeds_the_plant_of_one_step_before(cosim):
     """plant.q -> controller one plant step late, d = 0.3: the sample at t_k takes q(t_{k-1})."""
     raw = scenario(h_c=0.002, h_p=0.002, stop=0.02)
@@ -607,10 +591,11 @@ def test_a_measurement_delay_with_a_computation_delay_feeds_the_plant_of_one_ste
     assert np.array_equal(cols(ideal, CTRL_IN)[1:], cols(ideal, Q)[:-1])
     raw["controller"]["timing"] = {"computation_delay": 0.3}
     t = cosim(raw).table
-    assert np.array_equal(cols(t, CTRL_IN)[1:], cols(t, Q)[:-1])  # got q(t_{k-1} + 0.3 h_c)
+    # a timed controller samples at its instants before the stop time only: the last row holds the last sample
+    assert np.array_equal(cols(t, CTRL_IN)[1:-1], cols(t, Q)[:-2])
+    assert np.array_equal(cols(t, CTRL_IN)[-1], cols(t, CTRL_IN)[-2])
 
 
-@pytest.mark.xfail(strict=True, reason=OFF_GRID_DELAY_REASON)
 def test_a_delayed_sensor_input_upstream_of_a_jittered_controller_keeps_the_plant_of_one_step_before(cosim):
     """plant.q -> encoder one plant step late, controller with jitter: encoder input at t_j is q(t_{j-1})."""
     raw = system(0.0, h_c=0.002, stop=0.02, record=["plant"] + TRUE_IN)
@@ -618,4 +603,4 @@ def test_a_delayed_sensor_input_upstream_of_a_jittered_controller_keeps_the_plan
         + ["encoder -> controller", "controller -> plant"]
     raw["controller"]["timing"] = {"jitter": 0.5, "seed": 1}
     t = cosim(raw).table
-    assert np.array_equal(cols(t, TRUE_IN)[1:], cols(t, Q)[:-1])  # got q(s_k) after each off-grid sample
+    assert np.array_equal(cols(t, TRUE_IN)[1:], cols(t, Q)[:-1])

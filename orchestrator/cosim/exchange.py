@@ -150,11 +150,18 @@ class Exchange:
             part.inst.step(self.t0 + at_j * self.h + at_off, (j - at_j) * self.h + (off - at_off))
             part.at = (j, off)
 
-    def _read(self, part):
+    def _read(self, part, own=True):
+        """Read ``part``'s outputs into their slots.
+
+        ``own``: at one of its own communication points, where the newest entry of each delayed
+        connection from it takes the value too; an exchange off its grid (split at a timed
+        component's instant) leaves the delayed connections as they are.
+        """
         out = part.read()
         self.values[part.lo:part.hi] = out
-        for slot, queue, _ in part.delayed:
-            queue[-1] = self.values[slot]
+        if own:
+            for slot, queue, _ in part.delayed:
+                queue[-1] = self.values[slot]
         return out
 
     def _begin(self, part):
@@ -230,21 +237,22 @@ class Exchange:
         for part, k in samplers:
             self._bring(part, k * part.n, 0.0)
         fresh = off != 0.0  # off the grid, every member is read first (it was just stepped there)
-        if self.jacobi:
+        own = {id(p) for p in due}  # the members at one of their own communication points
+        if self.jacobi:  # every input from what the components gave before this exchange
             for part in members:
-                self._read(part)
+                self._read(part, id(part) in own)
             for part, _ in samplers:
                 part.pending = part.read()
+                if not part.timing.computation_delay:  # in effect at once: before the inputs are set
+                    self._publish(part)
             for part in members:
                 self._set(part)
             for part, _ in samplers:
                 self._set(part, force=True)
-                if not part.timing.computation_delay:
-                    self._publish(part)
         else:
             for part in members:
                 if part.pre_read or fresh:
-                    self._read(part)
+                    self._read(part, id(part) in own)
             taking = {s.name for s, _ in samplers}
             for part in self.order if samplers else members if len(members) < 2 else self.order:
                 if part.name in taking:
@@ -253,7 +261,7 @@ class Exchange:
                     if not part.timing.computation_delay:
                         self._publish(part)
                 elif part in members and (self._set(part) or not (part.pre_read or fresh)):
-                    self._read(part)
+                    self._read(part, id(part) in own)
         for part in self.parts.values():  # the order of the scenario, so the first problem named is stable
             if part in members:
                 reason = self._checks[part.name](self.values[part.lo:part.hi])

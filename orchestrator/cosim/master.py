@@ -46,11 +46,19 @@ k-th nominal sampling instant,
 Every component upstream of it (its sources, and theirs through outputs that
 depend directly on inputs) is stepped to s_k and exchanges there, and every
 component downstream to a_k: their steps are split at these instants (the
-plant FMU accepts variable steps). e_k and the drops come from
-``numpy.random.default_rng`` seeded with the timing's seed, drawn once per
-run; the instants and the dropped samples are recorded in the results.
-With every timing at zero nothing of this happens: the component exchanges
-on the grid like any other.
+plant FMU accepts variable steps), whatever their own steps are (an encoder
+slower than the controller is then read at every sample). These extra
+exchanges do not count as steps of delayed connections: a connection with
+``delay_steps = d`` still gives what its source gave at its own d-th last
+communication point. A timed component samples at its instants t_k before
+``stop_time`` only (a sample at the stop time could not take effect), and is
+stepped to the stop time at the end. The e_k and the drops are drawn once per
+run, from two generators ``numpy.random.default_rng`` spawned by
+``numpy.random.SeedSequence(seed).spawn(2)`` (the first for e_k, the second
+for the drops, so that changing p leaves the instants as they were); the
+instants and the dropped samples are recorded in the results. With every
+timing at zero nothing of this happens: the component exchanges on the grid
+like any other.
 
 Divergence (a non-finite output, |y| beyond ``divergence_limit`` for an
 output whose declared unit is rad, beyond ``state_limit`` for the

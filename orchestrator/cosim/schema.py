@@ -143,9 +143,12 @@ class Connection:
 def _timing(check, data, key):
     data = check.table(data, key, [f.name for f in dataclasses.fields(Timing)])
     d = check.fraction(data, "computation_delay", f"{key}.computation_delay", 1.0, "a fraction of the step")
-    jitter = check.fraction(data, "jitter", f"{key}.jitter", 1.0 - d,
-                            "a fraction of the step; with the computation delay below 1, so that samples "
-                            "and their commands keep their order")
+    jitter = check.fraction(data, "jitter", f"{key}.jitter", 1.0, "a fraction of the step")
+    if d + jitter >= 1.0:  # the sum as the master forms it, so no rounding of 1 - d lets d + J = 1 through
+        check.problem(f"{key}.jitter", f"must be >= 0 and < {1.0 - d:g} (a fraction of the step; with the "
+                                       f"computation delay below 1, so that samples and their commands keep "
+                                       f"their order), got {jitter!r}")
+        jitter = 0.0
     p = check.fraction(data, "drop_probability", f"{key}.drop_probability", 1.0, "a probability")
     seed = check.integer(data, "seed", f"{key}.seed")
     return Timing(d, jitter, p, seed)
