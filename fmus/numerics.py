@@ -57,19 +57,44 @@ _A = (
 _E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
 
+# Dense output of the same step, order 4 (Hairer, Norsett & Wanner, Solving ODEs I, sec. II.6; DOPRI5's CONTD5).
+_D = (-12715105075 / 11282082432, 0.0, 87487479700 / 32700410799, -10690763975 / 1880347072,
+      701980252875 / 199316789632, -1453857185 / 822651844, 69997945 / 29380423)
+
+
 @dataclasses.dataclass(frozen=True)
 class Tolerances:
-    """Local error tolerances of :func:`dopri5_integrate`."""
+    """Local error tolerances of :func:`dopri5_integrate`, and the time tolerance of :func:`dopri5_hybrid`."""
 
     rtol: float = param(1e-10, "1", "Relative tolerance of the DOPRI5 integrator")
     atol: float = param(1e-12, "1", "Absolute tolerance of the DOPRI5 integrator")
+    event_tol: float = param(1e-12, "s", "Time tolerance of the located friction events (stick/slip switches)")
 
     def __post_init__(self):
-        require(self, ("rtol", "atol"))
+        require(self, ("rtol", "atol", "event_tol"))
 
 
 class IntegrationError(ArithmeticError):
     """The adaptive integrator could not meet its tolerance."""
+
+
+def _attempt(f, x, k1, h, rtol, atol):
+    """One DOPRI5 step of length ``h`` from ``x`` (``k1 = f(x)``): ``(x_new, stages, scaled error)``."""
+    ks = [k1]
+    for row in _A[1:]:
+        ks.append(f(_axpy(x, h, *zip(row, ks))))
+    x_new = _axpy(x, h, *zip(_A[6], ks))
+    e = _axpy([0.0] * len(x), h, *zip(_E, ks))
+    err = max(
+        abs(ei) / (atol + rtol * max(abs(xi), abs(yi)))
+        for ei, xi, yi in zip(e, x, x_new)
+    )
+    return x_new, ks, err
+
+
+def _growth(err):
+    """The factor of the next step size after a step of scaled error ``err`` (kept within [0.2, 5])."""
+    return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
 
 
 def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
@@ -103,18 +128,10 @@ def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
     while duration - t > 1e-15 * max(1.0, duration):
         remaining = duration - t
         h = min(h_prop, remaining)
-        ks = [k1]
-        for row in _A[1:]:
-            ks.append(f(_axpy(x, h, *zip(row, ks))))
-        x_new = _axpy(x, h, *zip(_A[6], ks))
-        e = _axpy([0.0] * len(x), h, *zip(_E, ks))
-        err = max(
-            abs(ei) / (atol + rtol * max(abs(xi), abs(yi)))
-            for ei, xi, yi in zip(e, x, x_new)
-        )
+        x_new, ks, err = _attempt(f, x, k1, h, rtol, atol)
         if not math.isfinite(err):
             raise IntegrationError(f"non-finite state at t+{t:.6g} s")
-        factor = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
+        factor = _growth(err)
         if err <= 1.0:
             t = duration if h == remaining else t + h
             x, k1 = x_new, ks[6]
@@ -125,3 +142,156 @@ def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
         if h_prop < 1e-14 * max(1.0, duration):
             raise IntegrationError(f"step size underflow at t+{t:.6g} s")
     return x, h_prop
+
+
+def _dense_output(x, x_new, ks, h):
+    """The continuous extension of an accepted DOPRI5 step: ``theta -> x(t + theta h)``, order 4."""
+    diff = [b - a for a, b in zip(x, x_new)]
+    r3 = _axpy([-d for d in diff], h, (1.0, ks[0]))
+    r4 = [d - r - h * k for d, r, k in zip(diff, r3, ks[6])]
+    r5 = _axpy([0.0] * len(x), h, *zip(_D, ks))
+
+    def at(theta):
+        if theta == 1.0:
+            return list(x_new)
+        s = 1.0 - theta
+        return [a + theta * (d + s * (c3 + theta * (c4 + s * c5)))
+                for a, d, c3, c4, c5 in zip(x, diff, r3, r4, r5)]
+
+    return at
+
+
+def bracketed_root(g, a, ga, b, gb, tol):
+    """Shrink a bracket ``[a, b]`` of a sign change of ``g`` (``g(a) >= 0 > g(b)``) to a width ``<= tol``.
+
+    Illinois regula falsi (the retained end's value is halved when the same end is kept twice), with a
+    bisection whenever a step fails to halve the bracket, so that it converges superlinearly on a simple
+    root and never more slowly than bisection otherwise.
+
+    Parameters
+    ----------
+    g : callable
+        The event function, float to float; continuous on ``[a, b]``.
+    a, b : float
+        The bracket, ``a < b``.
+    ga, gb : float
+        ``g(a) >= 0`` and ``g(b) < 0``.
+    tol : float
+        The width to reach, > 0.
+
+    Returns
+    -------
+    float
+        The end ``b`` of the final bracket: ``g(b) < 0``, and the first sign change lies in ``(b - tol, b]``
+        if ``g`` has one sign change in the bracket.
+    """
+    kept, bisect = 0, False
+    while b - a > tol:
+        width = b - a
+        c = 0.5 * (a + b) if bisect else b - gb * width / (gb - ga)
+        if not a < c < b:  # rounding, or g(a) = 0
+            c = 0.5 * (a + b)
+        gc = g(c)
+        if gc < 0.0:
+            b, gb = c, gc
+            if kept == 1:  # a kept twice: halve its value (Illinois)
+                ga *= 0.5
+            kept = 1
+        else:
+            a, ga = c, gc
+            if kept == -1:
+                gb *= 0.5
+            kept = -1
+        bisect = b - a > 0.5 * width
+    return b
+
+
+def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switches=1000):
+    """Integrate a system whose right-hand side changes at events: ``dx/dt = f(mode, x)``, error-controlled DOPRI5.
+
+    The mode holds while every event function is >= 0. After each accepted step the event functions
+    are evaluated at its end; where one is < 0, the first sign change inside the step is located on
+    the step's continuous extension (:func:`_dense_output`, order 4) with :func:`bracketed_root`, the
+    step is cut there, at the end of the final bracket (where the event function is already < 0, so
+    that the new mode is consistent), ``switch`` gives the new mode and state, and the integration
+    goes on from that point. Two sign changes of one event function within one internal step are
+    not seen; the error control keeps internal steps short against the dynamics.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(mode, x)``: the right-hand side in ``mode``, list of floats to list of floats.
+    events : callable
+        ``events(mode, x)``: the event functions, a sequence of floats; >= 0 at the start.
+    switch : callable
+        ``switch(mode, x, hit)``: the new ``(mode, x)`` after the events of index in ``hit`` (those < 0).
+    x : list of float
+        State at the start.
+    mode : object
+        Mode at the start.
+    duration : float
+        Length of the interval [s]; the last step lands exactly on its end.
+    tol : Tolerances
+        ``rtol``, ``atol`` as in :func:`dopri5_integrate`, and ``event_tol`` [s]: an event is placed
+        at most this much after the sign change on the continuous extension.
+    h_start : float
+        First trial step [s]; pass the step returned by the previous call.
+    max_switches : int
+        More switches than this within one call raise IntegrationError (chattering).
+
+    Returns
+    -------
+    x : list of float
+        State at the end of the interval.
+    h_next : float
+        Step proposal for the next call.
+    mode : object
+        Mode at the end of the interval.
+
+    Raises
+    ------
+    IntegrationError
+        A non-finite state, a step size underflow, or too many switches.
+    """
+    t, h_prop, switches = 0.0, h_start, 0
+    k1, g = f(mode, x), events(mode, x)
+    while duration - t > 1e-15 * max(1.0, duration):
+        remaining = duration - t
+        h = min(h_prop, remaining)
+        x_new, ks, err = _attempt(lambda z: f(mode, z), x, k1, h, tol.rtol, tol.atol)
+        if not math.isfinite(err):
+            raise IntegrationError(f"non-finite state at t+{t:.6g} s")
+        factor = _growth(err)
+        if err <= 1.0:
+            g_new = events(mode, x_new)
+            hit = [j for j, gj in enumerate(g_new) if gj < 0.0]
+            if hit:
+                theta, x_new = _first_event(events, mode, _dense_output(x, x_new, ks, h), hit, g, g_new,
+                                            tol.event_tol / h)
+                g_new = events(mode, x_new)
+                mode, x_new = switch(mode, x_new, [j for j, gj in enumerate(g_new) if gj < 0.0])
+                k1, g = f(mode, x_new), events(mode, x_new)
+                switches += 1
+                if switches > max_switches:
+                    raise IntegrationError(f"more than {max_switches} mode switches in {duration:.6g} s")
+            else:
+                theta, k1, g = 1.0, ks[6], g_new
+            t = duration if h == remaining and theta == 1.0 else t + theta * h
+            x = x_new
+            if h == h_prop:  # a step cut short by the interval end says nothing new
+                h_prop = h * factor
+        else:
+            h_prop = h * factor
+        if h_prop < 1e-14 * max(1.0, duration):
+            raise IntegrationError(f"step size underflow at t+{t:.6g} s")
+    return x, h_prop, mode
+
+
+def _first_event(events, mode, dense, hit, g_old, g_new, tol):
+    """``(theta, x)`` at the first event in a step: the earliest bracket end over the event functions ``hit``."""
+    theta = 1.0
+    for j in hit:
+        gb = g_new[j] if theta == 1.0 else events(mode, dense(theta))[j]
+        if gb < 0.0 and tol < theta:
+            theta = bracketed_root(lambda s: events(mode, dense(s))[j], 0.0, g_old[j], theta, gb, tol)
+    return theta, dense(theta)

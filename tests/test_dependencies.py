@@ -21,6 +21,8 @@ BASELINE = {
     "SatIntPbc": {"q_l1": -0.9, "q_l2": 1.1, "q_m1": -1.03, "q_m2": 0.96},
     "Encoder": {"q_l1_true": 0.3, "q_l2_true": -0.2, "q_m1_true": 0.1, "q_m2_true": 0.4},
 }
+#: Parameters per model: the plant's motors stuck, so that their friction shows that it balances the command.
+PARAMETERS = {"FlexJointPlant": {"F_s1": 0.5, "F_c1": 0.4, "F_s2": 0.5, "F_c2": 0.4}}
 #: Changes beyond a shift of each input: a non-finite command sets the plant's fault at once.
 EXTRA_CHANGES = {"FlexJointPlant": [("i_m1", math.nan), ("i_m2", math.nan)]}
 
@@ -69,7 +71,7 @@ def test_declared_feedthrough_is_what_the_fmu_computes(fmu_of, model, fmi):
     assert list(baseline) == list(names(MODELS[model].input_signals))
     shown = set()
     with FmuInstance(fmu_of(model, fmi), f"{model}_feedthrough") as fmu:
-        fmu.initialize()
+        fmu.initialize(PARAMETERS.get(model))
         for stepped in (False, True):  # at the start, then after a step (states moved, the encoder counts)
             fmu.set(list(baseline), list(baseline.values()))
             if stepped:

@@ -55,7 +55,7 @@ def test_plant_agrees_with_its_equations_called_directly(open_fmu):
         tau = flexjoint.motor_torque(P, *i_m)
         x, h_next = dopri5_integrate(lambda z: flexjoint.derivatives(P, z, tau), x, 0.01, 1e-10, 1e-12, h_next)
         plant.step(0.01 * k, 0.01)
-        expected = x[:4] + list(flexjoint.velocities(P, x)) + [flexjoint.hamiltonian(P, x), *tau, 0.0]
+        expected = x[:4] + list(flexjoint.velocities(P, x)) + [flexjoint.hamiltonian(P, x), *tau] + [0.0] * 5
         assert plant.get(PLANT_OUT) == pytest.approx(expected, rel=1e-13, abs=1e-15)
 
 
@@ -191,7 +191,8 @@ def test_saturation_holds_under_an_unstable_discretisation(open_fmu):
     plant = open_fmu("FlexJointPlant")
     ctrl = open_fmu("SatPbc", parameters={"observer_method": "euler"})
     rows = closed_loop(plant, ctrl, list(sat_pbc.INPUTS), 400, 0.05)
-    x_cm, u = rows[:, 12 + 4:12 + 6], rows[:, 12:14]
+    n = len(PLANT_OUT)
+    x_cm, u = rows[:, n + 4:n + 6], rows[:, n:n + 2]
     assert np.nanmax(np.abs(x_cm)) > 1e6
     assert np.all(np.abs(u) <= 1.2)
     ctrl.set(["q_l1"], [math.nan])

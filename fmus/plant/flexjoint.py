@@ -2,20 +2,29 @@
 
 Eq. ``sys`` of the paper, with state ``x = (q_l, q_m, p_l, p_m)`` in R^8:
 
-    dq/dt = grad_p H,    dp/dt = -grad_q H - R_2 grad_p H + B tau,
+    dq/dt = grad_p H,    dp/dt = -grad_q H - R_2 grad_p H + B (tau + F_f),
     H = 1/2 p^T M^{-1}(q_l2) p + 1/2 ||q_l - q_m||^2_{K_s}.
 
-======  =======================================  ==========
-symbol  meaning                                  unit
-======  =======================================  ==========
-q_l     link angles                              rad
-q_m     motor angles                             rad
-p_l     link momenta, M_l(q_l2) dq_l/dt          kg m^2/s
-p_m     motor momenta, M_m dq_m/dt               kg m^2/s
-v_l     link velocities, M_l^{-1} p_l            rad/s
-v_m     motor velocities, M_m^{-1} p_m           rad/s
-tau     motor torques, k_tau * clip(i_m, i_max)  N m
-======  =======================================  ==========
+======  ===========================================  ==========
+symbol  meaning                                      unit
+======  ===========================================  ==========
+q_l     link angles                                  rad
+q_m     motor angles                                 rad
+p_l     link momenta, M_l(q_l2) dq_l/dt              kg m^2/s
+p_m     motor momenta, M_m dq_m/dt                   kg m^2/s
+v_l     link velocities, M_l^{-1} p_l                rad/s
+v_m     motor velocities, M_m^{-1} p_m               rad/s
+tau     motor torques, k_tau clip(dz(i_m), i_max)    N m
+i_dz    amplifier dead zone                          A
+T       other torques on a motor, k_s (q_l-q_m)+tau  N m
+F_f     motor friction torques (:mod:`.friction`)    N m
+======  ===========================================  ==========
+
+The amplifier delivers ``clip(dz(i_m), -i_max, i_max)`` with the dead zone
+``dz(i) = sign(i) max(|i| - i_dz, 0)``: no torque while ``|i_m| <= i_dz``.
+The friction ``F_f`` (Stribeck slip, exact stick; :mod:`.friction`) is 0 by
+default (``F_s = F_c = 0``): the plant is then eq. ``sys`` as published, and
+:func:`fmus.plant.motion.step` integrates it exactly as before friction existed.
 
 A current command that is not finite (NaN, +-inf) switches its motor off:
 tau = 0 (:func:`motor_torque`), and the FMU's ``fault`` output is 1 from
@@ -30,6 +39,7 @@ import math
 from ..numerics import Tolerances
 from ..parameters import ParameterError, describe, pair, param, require, require_finite
 from ..signals import ANGLES, COMMANDS, RATES, Signal, names
+from . import friction
 
 STATE_NAMES = ("q_l1", "q_l2", "q_m1", "q_m2", "p_l1", "p_l2", "p_m1", "p_m2")
 
@@ -40,18 +50,30 @@ OUTPUTS = MEASURED + (
     Signal("H", "J", "Stored energy H(q, p)"),
     Signal("tau_1", "N.m", "Torque applied by motor 1"),
     Signal("tau_2", "N.m", "Torque applied by motor 2"),
+    Signal("F_f1", "N.m", "Friction torque on motor 1 (opposes its motion; holds it while stuck)"),
+    Signal("F_f2", "N.m", "Friction torque on motor 2 (opposes its motion; holds it while stuck)"),
+    Signal("stuck1", "1", "1 while motor 1 is stuck (at rest, held by friction: the mode of the last step), else 0"),
+    Signal("stuck2", "1", "1 while motor 2 is stuck (at rest, held by friction: the mode of the last step), else 0"),
     Signal("fault", "1", "1 from the first step with a non-finite current command (that motor off, tau = 0), else 0"),
 )
 #: Direct feedthrough of :func:`outputs`: output name -> the inputs it depends on at the same instant,
 #: without a step. The measured signals and H follow the state alone; tau_i follows its own command, and
-#: ``fault`` both commands (it is 1 while either is not finite, before a step latches it).
+#: so does F_f_i (a stuck motor's friction balances tau_i); stuck_i is the mode, a state; ``fault``
+#: follows both commands (it is 1 while either is not finite, before a step latches it).
 FEEDTHROUGH = {**dict.fromkeys(names(MEASURED), ()), "H": (), "tau_1": ("i_m1",), "tau_2": ("i_m2",),
-               "fault": names(INPUTS)}
+               "F_f1": ("i_m1",), "F_f2": ("i_m2",), "stuck1": (), "stuck2": (), "fault": names(INPUTS)}
+#: Fields of :class:`PlantParameters` that may be 0 (finite and >= 0).
+_NON_NEGATIVE = ("i_dz1", "i_dz2", "F_s1", "F_s2", "F_c1", "F_c2")
+#: The mode of a plant without friction: no motor is ever stuck (see :func:`settled_mode`).
+FREE = (1.0, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)
 class PlantParameters:
-    """Physical parameters (appendix table of the paper) and the amplifier."""
+    """Physical parameters (appendix table of the paper), the amplifier and the motor friction.
+
+    The motors with friction are worked out once, when the parameters are made (:func:`frictions`).
+    """
 
     a1: float = param(0.148, "kg.m2", "Link inertia constant a1 of M_l")
     a2: float = param(0.073, "kg.m2", "Link inertia constant a2 of M_l")
@@ -68,12 +90,33 @@ class PlantParameters:
     k_tau2: float = param(1.0, "N.m/A", "Torque constant of motor 2 (1 gives the paper's units)")
     i_max1: float = param(1.2, "A", "Amplifier current limit of motor 1 (set large to lift it)")
     i_max2: float = param(1.2, "A", "Amplifier current limit of motor 2 (set large to lift it)")
+    i_dz1: float = param(0.0, "A", "Amplifier dead zone of motor 1: no torque while |i_m1| <= i_dz1")
+    i_dz2: float = param(0.0, "A", "Amplifier dead zone of motor 2: no torque while |i_m2| <= i_dz2")
+    F_s1: float = param(0.0, "N.m", "Static (breakaway) friction torque of motor 1")
+    F_s2: float = param(0.0, "N.m", "Static (breakaway) friction torque of motor 2")
+    F_c1: float = param(0.0, "N.m", "Coulomb friction torque of motor 1 (at most F_s1)")
+    F_c2: float = param(0.0, "N.m", "Coulomb friction torque of motor 2 (at most F_s2)")
+    v_s1: float = param(0.01, "rad/s", "Stribeck velocity of motor 1 (> 0 where F_s1 > F_c1)")
+    v_s2: float = param(0.01, "rad/s", "Stribeck velocity of motor 2 (> 0 where F_s2 > F_c2)")
 
     def __post_init__(self):
-        require(self, [f.name for f in dataclasses.fields(self) if not f.name.startswith("i_max")])
+        special = ("i_max1", "i_max2", "v_s1", "v_s2", *_NON_NEGATIVE)
+        require(self, [f.name for f in dataclasses.fields(self) if f.name not in special])
         for name in ("i_max1", "i_max2"):  # +inf lifts the limit
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"PlantParameters: {name} = {getattr(self, name)!r} must be > 0", (name,))
+        require(self, _NON_NEGATIVE, positive=False)
+        for i in "12":
+            F_s, F_c, v_s = (getattr(self, f"{stem}{i}") for stem in ("F_s", "F_c", "v_s"))
+            if F_c > F_s:
+                raise ParameterError(f"PlantParameters: F_c{i} = {F_c!r} must not exceed F_s{i} = {F_s!r}"
+                                     " (the Coulomb level lies at or below the breakaway torque)",
+                                     (f"F_c{i}", f"F_s{i}"))
+            if not math.isfinite(v_s) or (F_s > F_c and v_s <= 0.0):
+                raise ParameterError(f"PlantParameters: v_s{i} = {v_s!r} must be finite, and > 0 where F_s{i} > F_c{i}"
+                                     f" (here F_s{i} = {F_s!r}, F_c{i} = {F_c!r})", (f"v_s{i}",))
+        motors = zip(pair(self, "F_s"), pair(self, "F_c"), pair(self, "v_s"))  # computed once: the RHS reads it
+        object.__setattr__(self, "_frictions", tuple((i, *m) for i, m in enumerate(motors) if m[0] > 0.0))
         if self.a1 * self.a2 <= self.b**2:
             raise ParameterError(
                 f"PlantParameters: a1*a2 = {self.a1 * self.a2:.6g} must exceed b^2 = {self.b**2:.6g}"
@@ -147,18 +190,23 @@ def hamiltonian(P, x):
     return kinetic + spring
 
 
-def _amplifier(i_m, i_max):
-    """The current the amplifier delivers: ``i_m`` clipped to ``i_max``, none for a non-finite command."""
-    return max(-i_max, min(i_max, i_m)) if math.isfinite(i_m) else 0.0
+def _amplifier(i_m, i_max, i_dz):
+    """The current the amplifier delivers: the dead zone, then the clip to ``i_max``; none for a non-finite command.
+
+    ``copysign(max(|i| - i_dz, 0), i)`` is ``i`` itself, bit for bit, where ``i_dz = 0``.
+    """
+    return max(-i_max, min(i_max, math.copysign(max(abs(i_m) - i_dz, 0.0), i_m))) if math.isfinite(i_m) else 0.0
 
 
 def motor_torque(P, i_m1, i_m2):
-    """Applied torques ``tau_i = k_tau_i clip(i_m_i, -i_max_i, i_max_i)`` [N m].
+    """Applied torques ``tau_i = k_tau_i clip(dz_i(i_m_i), -i_max_i, i_max_i)`` [N m].
 
+    The dead zone comes first: ``dz(i) = 0`` while ``|i| <= i_dz``, else ``i - sign(i) i_dz``; so the
+    largest torque stays ``k_tau i_max``, reached from ``|i_m| = i_max + i_dz`` on.
     A non-finite command (NaN, +-inf) gives ``tau_i = 0``: that motor is off.
     (Without the check, ``clip(nan)`` would be ``i_max``: full torque.)
     """
-    return P.k_tau1 * _amplifier(i_m1, P.i_max1), P.k_tau2 * _amplifier(i_m2, P.i_max2)
+    return P.k_tau1 * _amplifier(i_m1, P.i_max1, P.i_dz1), P.k_tau2 * _amplifier(i_m2, P.i_max2, P.i_dz2)
 
 
 def non_finite_commands(i_m):
@@ -196,27 +244,114 @@ def derivatives(P, x, tau):
     ]
 
 
+def other_torques(P, x, tau):
+    """``T_i = k_s_i (q_l_i - q_m_i) + tau_i`` [N m]: the torques on motor i besides viscous damping and friction."""
+    return P.k_s1 * (x[0] - x[2]) + tau[0], P.k_s2 * (x[1] - x[3]) + tau[1]
+
+
+def frictions(P):
+    """``(i, F_s, F_c, v_s)`` of each motor i (0 or 1) that has friction (``F_s > 0``; ``F_c <= F_s``)."""
+    return P._frictions
+
+
+def settled_mode(P, x, tau, mode):
+    """The mode a step starts in (:func:`friction.settled` per motor with friction; the others keep theirs).
+
+    Parameters
+    ----------
+    P : PlantParameters
+    x : sequence of float
+        The state.
+    tau : tuple of float
+        The applied torques [N m].
+    mode : sequence of float
+        Per motor, :data:`friction.STUCK` or the slip direction; :data:`FREE` where there is no other.
+
+    Returns
+    -------
+    list of float
+        The mode; a motor without friction is never stuck.
+    """
+    T, mode = other_torques(P, x, tau), list(mode)
+    for i, F_s, _, _ in frictions(P):
+        mode[i] = friction.settled(x[6 + i], T[i], F_s)
+    return mode
+
+
+def friction_torques(P, x, tau, mode):
+    """The friction torques ``(F_f1, F_f2)`` [N m] on the motors in ``mode`` (0 on a motor without friction)."""
+    T, F_f = other_torques(P, x, tau), [0.0, 0.0]
+    for i, F_s, F_c, v_s in frictions(P):
+        F_f[i] = friction.friction_torque(mode[i], x[6 + i] / (P.I_m1, P.I_m2)[i], T[i], F_s, F_c, v_s)
+    return tuple(F_f)
+
+
+def derivatives_in_mode(P, x, tau, mode):
+    """Eq. ``sys`` with friction: :func:`derivatives` plus ``F_f`` on the motor momenta; a stuck motor stays put.
+
+    A stuck motor's ``dq_m/dt`` and ``dp_m/dt`` are exactly 0 (its friction balances ``T``), so the
+    integrator leaves its ``q_m`` and ``p_m`` unchanged bit for bit.
+    """
+    dx, T = derivatives(P, x, tau), other_torques(P, x, tau)
+    for i, F_s, F_c, v_s in frictions(P):
+        if mode[i] == friction.STUCK:
+            dx[2 + i] = dx[6 + i] = 0.0
+        else:
+            dx[6 + i] += friction.friction_torque(mode[i], dx[2 + i], T[i], F_s, F_c, v_s)
+    return dx
+
+
+def check_mode(P, x, mode):
+    """Raise ValueError unless ``mode`` is a mode of the plant at state ``x`` (for a restored FMU state).
+
+    Parameters
+    ----------
+    P : PlantParameters
+    x : sequence of float
+        The state.
+    mode : sequence of float
+        Per motor, -1, 0 (stuck) or +1.
+
+    Raises
+    ------
+    ValueError
+        A value other than -1, 0, 1; a motor without friction stuck; a stuck motor with ``p_m != 0``.
+    """
+    with_friction = {i for i, *_ in frictions(P)}
+    for i, m in enumerate(mode):
+        if m not in (-1.0, friction.STUCK, 1.0):
+            raise ValueError(f"mode[{i}] = {m!r} must be -1, 0 (stuck) or 1")
+        if m == friction.STUCK and (i not in with_friction or x[6 + i] != 0.0):
+            raise ValueError(f"mode[{i}] = 0 (stuck) needs friction on motor {i + 1} and p_m{i + 1} = 0")
+
+
 def measured(P, x):
     """The signals of :data:`MEASURED` (angles, then their rates) at state ``x``."""
     return (*x[0:4], *velocities(P, x))
 
 
-def outputs(P, x, i_m, faulted=False):
+def outputs(P, x, i_m, faulted=False, mode=None):
     """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``.
 
     ``faulted`` says that an earlier step applied a non-finite command: ``fault`` stays 1 (the FMU
-    latches it); it is also 1 while a command in ``i_m`` is not finite.
+    latches it); it is also 1 while a command in ``i_m`` is not finite. ``mode`` is the friction mode
+    the last step ended in; None takes the one the state and commands imply (:func:`settled_mode`).
     """
     fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
-    return (*measured(P, x), hamiltonian(P, x), *motor_torque(P, *i_m), fault)
+    tau = motor_torque(P, *i_m)
+    mode = settled_mode(P, x, tau, FREE) if mode is None else mode
+    stuck = (1.0 if m == friction.STUCK else 0.0 for m in mode)
+    return (*measured(P, x), hamiltonian(P, x), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
 
 
-def power_flows(P, x, tau):
-    """``(dissipated, supplied)`` power [W]: v^T R_2 v and v_m^T tau.
+def power_flows(P, x, tau, mode=None):
+    """``(dissipated, supplied)`` power [W]: ``v^T R_2 v - F_f^T v_m`` and ``v_m^T tau``.
 
-    Along any solution dH/dt = supplied - dissipated (the energy balance).
+    Friction dissipates ``-F_f_i v_m_i >= 0`` (0 while stuck). Along any solution
+    dH/dt = supplied - dissipated (the energy balance). ``mode`` as in :func:`outputs`.
     """
     v = velocities(P, x)
     D = pair(P, "D_l") + pair(P, "D_m")
-    dissipated = sum(d * vi * vi for d, vi in zip(D, v))
+    F_f = friction_torques(P, x, tau, settled_mode(P, x, tau, FREE) if mode is None else mode)
+    dissipated = sum(d * vi * vi for d, vi in zip(D, v)) - (F_f[0] * v[2] + F_f[1] * v[3])
     return dissipated, v[2] * tau[0] + v[3] * tau[1]

@@ -1,7 +1,7 @@
-"""FMU glue of the flexible-joint robot (eq. ``sys``)."""
+"""FMU glue of the flexible-joint robot (eq. ``sys``, with motor friction and the amplifier's dead zone)."""
 from ..fmi_glue import Causality, GlueSlave, Status
-from ..numerics import Tolerances, dopri5_integrate
-from . import flexjoint
+from ..numerics import Tolerances
+from . import flexjoint, motion
 
 
 class FlexJointPlant(GlueSlave):
@@ -14,9 +14,10 @@ class FlexJointPlant(GlueSlave):
         self.declare_signals(flexjoint.INPUTS, Causality.input)
         self.x = [0.0] * 8
         self.h_next = 1e-3
+        self.motor_mode = list(flexjoint.FREE)  # per motor: 0.0 stuck, +-1.0 slipping that way (friction.STUCK)
         self.faulted = False  # a step applied a non-finite command: output fault = 1 from then on
-        self.state_attributes += ["x", "h_next", "faulted"]
-        self.finite_attributes |= {"x", "h_next"}
+        self.state_attributes += ["x", "h_next", "motor_mode", "faulted"]
+        self.finite_attributes |= {"x", "h_next", "motor_mode"}
         self._off = ()  # the commands that were off in the last step (a warning when one turns off)
         self._P, self._tol = flexjoint.PlantParameters(), Tolerances()
         self.declare_signals(flexjoint.OUTPUTS, Causality.output)
@@ -25,17 +26,20 @@ class FlexJointPlant(GlueSlave):
         return self.i_m1, self.i_m2
 
     def compute_outputs(self):
-        return flexjoint.outputs(self._P, self.x, self.commands(), self.faulted)
+        return flexjoint.outputs(self._P, self.x, self.commands(), self.faulted, self.motor_mode)
 
     def configure(self):
         self._P = self.build_parameters(flexjoint.PlantParameters)
         self._tol = self.build_parameters(Tolerances)
         self.x = self.build_parameters(flexjoint.InitialState).state(self._P)
+        tau = flexjoint.motor_torque(self._P, *self.commands())  # at rest with |T| <= F_s: stuck
+        self.motor_mode = flexjoint.settled_mode(self._P, self.x, tau, flexjoint.FREE)
 
     def derived(self, values):
         self.build_parameters(flexjoint.InitialState, values)
-        return {"_P": self.build_parameters(flexjoint.PlantParameters, values),
-                "_tol": self.build_parameters(Tolerances, values), "_off": ()}
+        P = self.build_parameters(flexjoint.PlantParameters, values)
+        flexjoint.check_mode(P, values["x"], values["motor_mode"])
+        return {"_P": P, "_tol": self.build_parameters(Tolerances, values), "_off": ()}
 
     def advance(self, current_time, step_size):
         i_m = self.commands()
@@ -45,7 +49,7 @@ class FlexJointPlant(GlueSlave):
                 self.log(f"t = {current_time!r}: input {name} = {value!r} is not a finite current command:"
                          f" its motor is off (zero torque); output fault = 1", Status.warning)
         tau = flexjoint.motor_torque(self._P, *i_m)
-        f = lambda x: flexjoint.derivatives(self._P, x, tau)  # noqa: E731
-        x, h_next = dopri5_integrate(f, self.x, step_size, self._tol.rtol, self._tol.atol, self.h_next)
-        values = {"x": x, "h_next": h_next, "faulted": self.faulted or bool(off), "_off": tuple(n for n, _ in off)}
+        x, h_next, mode = motion.step(self._P, self.x, tau, self.motor_mode, step_size, self._tol, self.h_next)
+        values = {"x": x, "h_next": h_next, "motor_mode": mode, "faulted": self.faulted or bool(off),
+                  "_off": tuple(n for n, _ in off)}
         return values, Status.warning if off else Status.ok
