@@ -23,8 +23,10 @@ BASELINE = {
 }
 #: Parameters under which each model is observed (default: its defaults alone). One model description serves
 #: every parameter value, so it declares the union: the PI-PBC's velocities read its rate inputs when
-#: measured and its angles when estimated.
-VARIANTS = {"PiPbc": [{"velocity_source": source} for source in ("measured", "difference", "filtered")]}
+#: measured and its angles when estimated; the plant's motors are stuck, so that their friction shows that it
+#: balances the command.
+VARIANTS = {"PiPbc": [{"velocity_source": source} for source in ("measured", "difference", "filtered")],
+            "FlexJointPlant": [{"F_s1": 0.5, "F_c1": 0.4, "F_s2": 0.5, "F_c2": 0.4}]}
 #: Changes beyond a shift of each input: a non-finite command sets the plant's fault at once.
 EXTRA_CHANGES = {"FlexJointPlant": [("i_m1", math.nan), ("i_m2", math.nan)]}
 
