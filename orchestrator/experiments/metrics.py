@@ -10,6 +10,8 @@ settling_time_l<i>     first time after which |q_l_i - q*_i| stays within 2 % of
 iae_l<i>               integral of |q_l_i - q*_i| dt (trapezoidal)                     rad.s
 max_abs_i_m<i>         max |i_m_i| of the controller's command                         A
 tv_i_m<i>              total variation sum |i_m_i(t_{j+1}) - i_m_i(t_j)| (chattering)  A
+chatter_i_m<i>         tv of i_m_i over the last CHATTER_WINDOW (5 s; the whole run if  A/s
+                       shorter), per second: what is left of the motion at the end
 h_zeta_max_increase    largest rise max_{t2 >= t1} (S(t2) - S(t1)) of S = H + H_c:     J
                        a passivity violation caused by sampling (0 when S never rises)
 activity_ratio         tv of i_m over the second half of the run / tv over the first   1
@@ -38,6 +40,7 @@ from fmus.signals import ANGLES, COMMANDS as _COMMANDS
 COMMANDS = tuple(f"controller.{s.name}" for s in _COMMANDS)
 LINKS = tuple(f"plant.{s.name}" for s in ANGLES[:2])
 CONVERGING_RATIO = 0.75  # a run converges when its activity_ratio is below this
+CHATTER_WINDOW = 5.0  # [s] at the end of a run, over which chatter_i_m<i> is taken
 
 
 def _tv(frame):
@@ -126,6 +129,9 @@ def compute(results, q_ref, model=None):
         u = table[column].to_numpy()
         out[f"max_abs_i_m{i}"] = float(np.max(np.abs(u)))
         out[f"tv_i_m{i}"] = float(np.abs(np.diff(u)).sum())
+        last = t >= t[-1] - CHATTER_WINDOW
+        window = t[-1] - t[last][0]
+        out[f"chatter_i_m{i}"] = float(np.abs(np.diff(u[last])).sum() / window) if window > 0 else 0.0
     if "controller.H_c" in table and "plant.H" in table:
         out["h_zeta_max_increase"] = largest_rise((table["plant.H"] + table["controller.H_c"]).to_numpy())
     states = [f"controller.{name}" for name in (model.states if model else ()) if f"controller.{name}" in table]

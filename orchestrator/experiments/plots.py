@@ -62,20 +62,51 @@ def control(results, path, bounds=None):
 
 
 def sweep_metrics(summary, x, metrics, path, group=None):
-    """Each metric against the swept value ``x`` (log axis), one line per value of ``group``."""
+    """Each metric against the swept value ``x`` (log axis), one line per value of ``group``.
+
+    With two or more group keys, the colour follows the first and the line style the second
+    (the hardware study: colour per controller, style per encoder resolution).
+    """
     fig, axes = plt.subplots(len(metrics), 1, figsize=(6.4, 2.2 * len(metrics)), sharex=True, squeeze=False)
+    group = list(group or [])
     groups = summary.groupby(group) if group else [("", summary)]
+    colours, styles = {}, {}
     for ax, metric in zip(axes[:, 0], metrics):
         for label, part in groups:
+            key = label if isinstance(label, tuple) else (label,)
+            colour = colours.setdefault(key[0], f"C{len(colours) % 10}")
+            style = styles.setdefault(key[1], ("-", "--", ":", "-.")[len(styles) % 4]) if len(key) > 1 else "-"
             part = part.sort_values(x)
-            ax.plot(part[x], part[metric], "o-", ms=3, label=str(label if not isinstance(label, tuple)
-                                                                else ", ".join(map(str, label))))
+            ax.plot(part[x], part[metric], "o", ls=style, color=colour, ms=3,
+                    label=", ".join(map(str, key)) if label != "" else "")
         ax.set_ylabel(metric, fontsize=8)
         ax.set_xscale("log")
         values = summary[metric].abs()
         if values.max() > 1e3 * max(values[values > 0].min(), 1e-12):  # blow-ups would flatten the rest
             ax.set_yscale("symlog", linthresh=1e-3)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
+    if group:
+        axes[0, 0].legend(fontsize=6, ncol=2)
     axes[-1, 0].set_xlabel(x)
+    return _save(fig, path)
+
+
+def hardware_study(summary, path):
+    """Chatter and final link error against the controller step, per controller (colour) and resolution (style)."""
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
+    chatter = summary["chatter_i_m1"] + summary["chatter_i_m2"]
+    error = (summary["final_error_l1"] ** 2 + summary["final_error_l2"] ** 2) ** 0.5
+    laws, resolutions = list(dict.fromkeys(summary["law"])), list(dict.fromkeys(summary["resolution"]))
+    for k, law in enumerate(laws):
+        for m, resolution in enumerate(resolutions):
+            rows = (summary["law"] == law) & (summary["resolution"] == resolution)
+            order = summary.loc[rows, "controller.step"].sort_values().index
+            style = dict(color=f"C{k}", ls=("-", "--", ":", "-.")[m % 4], marker="o", ms=3)
+            axes[0].plot(summary.loc[order, "controller.step"], chatter[order], label=f"{law}, {resolution}", **style)
+            axes[1].plot(summary.loc[order, "controller.step"], error[order], **style)
+    axes[0].set(yscale="log", ylabel="chatter of i_m [A/s]", title="Hardware model: friction 0.12 N m, encoders")
+    axes[1].set(xscale="log", xlabel="controller step [s]", ylabel="|q_l(T) - q*| [rad]")
+    axes[0].legend(fontsize=6, ncol=2)
+    for ax in axes:
+        ax.grid(alpha=0.3)
     return _save(fig, path)

@@ -399,6 +399,6 @@ def _sweep_figures(scenario, summary, out_dir):
     if not numeric:
         return
     x, others = numeric[0], [k for k in keys if k != numeric[0]]
-    shown = [m for m in ("final_error_l1", "final_error_l2", "iae_l1", "tv_i_m1", "h_zeta_max_increase",
-                         "activity_ratio") if m in summary]
+    shown = [m for m in ("final_error_l1", "final_error_l2", "iae_l1", "tv_i_m1", "chatter_i_m1", "chatter_i_m2",
+                         "h_zeta_max_increase", "activity_ratio") if m in summary]
     plots.sweep_metrics(summary, x, shown, out_dir / f"{scenario.name}_metrics.png", group=others or None)
