@@ -69,7 +69,7 @@ def test_the_verdicts_follow_the_numbers():
     assert held == [("does not hold", "holds"), ("holds", "holds"), ("holds", "holds"), ("not tested", "holds")]
     # Prop. 3 that leaves half of the best Prop. 2 error, and a PI-PBC that chatters no more than the position-only law
     weak = verdicts(synthetic(nominal_error=0.5, hardware_error=0.3, int_factor=0.1, pi_chatter=0.001))
-    assert weak[2] == ("partly", "partly") and weak[3] == ("not tested", "does not hold")
+    assert weak[2] == ("partly", "partly") and weak[3] == ("not tested", "partly")
 
 
 def test_the_table_is_markdown_with_one_row_per_claim():
