@@ -70,6 +70,14 @@ def _analyze(args):
         return
     print(f"{result['model']}: observer_method={result['observer_method']}, algorithm={result['algorithm']}, "
           f"delay_steps={result['delay_steps']}, controller step {result['controller_step']:g} s")
+    timing = (result["command_delay"], result["measurement_delay"], result["computation_delay"])
+    if timing != (result["delay_steps"], 0, 0.0):  # the system's delays, where the master's do not say them
+        print(f"  loop: command delay {timing[0]}, measurement delay {timing[1]} (controller samples), "
+              f"computation delay {timing[2]:g} of a step")
+    if result["sensors"]:
+        print(f"  sensors taken as unity gain: {', '.join(result['sensors'])}")
+    for item in result["left_out"]:
+        print(f"  left out: {item}")
     for name, c in result["conditions"].items():
         print(f"  {'holds ' if c['holds'] else 'FAILS '} {name}  (margin {c['margin']:.6g})")
     print(f"  continuous-time loop Hurwitz: {result['hurwitz']}"

@@ -18,7 +18,7 @@ API_MODULES = [
     "orchestrator.cosim.instance", "orchestrator.cosim.master", "orchestrator.cosim.results",
     "orchestrator.fmu.build", "orchestrator.fmu.catalog",
     "orchestrator.analysis.sampled_data", "orchestrator.analysis.sampled_loop", "orchestrator.analysis.linearization",
-    "orchestrator.analysis.reference",
+    "orchestrator.analysis.reference", "orchestrator.analysis.loop",
     "orchestrator.experiments.runs", "orchestrator.experiments.sweeps", "orchestrator.experiments.metrics",
     "orchestrator.experiments.study", "orchestrator.experiments.paper",
     "orchestrator.interop.export", "orchestrator.interop.crosscheck", "orchestrator.interop.osp_run",

@@ -26,6 +26,15 @@ def test_compare_sets_each_run_beside_its_prediction():
     assert table["max_stable_step"].nunique() == 1 and 0.014 < table["max_stable_step"][0] < 0.016
 
 
+def test_compare_scans_the_limit_of_each_loop_timing_apart():
+    raw = scenario(stop=0.2, params={"observer_method": "rk4"})
+    raw["sweep"] = {"controller.timing.computation_delay": [0.0, 0.5]}  # C1 with rk4: 338 ms, and 391 ms
+    summary = pd.DataFrame(dict(run=["t-000", "t-001"], converging=[True, True], activity_ratio=[0.1, 0.1],
+                                final_error_l1=[0.2, 0.2], final_error_l2=[0.01, 0.01]))
+    table = study.compare(validate(raw, "study.toml"), summary)
+    assert list(table["max_stable_step"]) == pytest.approx([0.33828, 0.39114], rel=1e-4)
+
+
 def group(controller, method, converging, predicted, max_stable_step, steps=(0.05, 0.001, 0.02, 0.01)):
     """A group of ``compare``'s table; the flags are given in ascending step order, the rows are not."""
     order = sorted(steps)

@@ -10,10 +10,14 @@
    of length h/n <= max_step, A_d = R^n, B_d = (I + R + ... + R^{n-1}) S.
 4. One sample of the loop, as the master runs it (see :mod:`orchestrator.cosim.master`):
    u_k = C_c x_c + D_c y_c with y_c = y_k (gauss-seidel) or y_{k-1} (jacobi,
-   an extra state), applied after ``delay_steps`` samples (extra states).
-   :func:`sampled_loop` also takes a computation delay (u_k takes effect a
-   fraction d of a step late) and a measurement delay; steps 2 to 4 live in
-   :mod:`orchestrator.analysis.sampled_loop`, and are importable from here.
+   an extra state), applied after D samples, a fraction d of a step late,
+   with the measurements D_y samples old (extra states). D, D_y and d come
+   from the scenario's system (:func:`orchestrator.analysis.loop.from_scenario`:
+   the connections' delays, the sensors on the measurement path, taken as
+   unity gain, and ``[controller.timing]``); what that leaves out (a
+   sensor's quantisation, the controller's jitter) is listed in the result.
+   Steps 2 to 4 live in :mod:`orchestrator.analysis.sampled_loop`, and are
+   importable from here.
 5. Stable when the spectral radius is below 1. It is scanned on a log grid of
    h (it need not be monotonic in h) and the first crossing is bisected.
 
@@ -29,7 +33,7 @@ from fmus.plant import flexjoint
 
 from .. import registry
 from ..cosim.scenario import ScenarioError
-from . import linearization
+from . import linearization, loop
 from .reference import measurements
 from .sampled_loop import controller_map, sampled_loop, split_zoh, zoh  # noqa: F401  (importable from here)
 
@@ -54,13 +58,16 @@ def loop_parameters(resolved):
     Raises
     ------
     ScenarioError
-        The plant or the controller is not one of flexcosim's models.
+        The scenario has no component ``plant`` or ``controller``, or one of them is not one
+        of flexcosim's models.
     """
     scenario = resolved.scenario
-    if resolved.plant.model is None or resolved.law is None:
-        raise ScenarioError([f"{scenario.source}: the analysis needs flexcosim's own models (one of "
-                             f"{', '.join(registry.names('plant'))} and one of {', '.join(registry.names('controller'))})"
-                             f", got {scenario.plant.fmu!r} and {scenario.controller.fmu!r}"])
+    if resolved.plant is None or resolved.controller is None or resolved.plant.model is None or resolved.law is None:
+        given = ", ".join(f"{name} = {scenario.component(name).fmu!r}" for name in ("plant", "controller")
+                          if name in scenario.names) or "neither"
+        raise ScenarioError([f"{scenario.source}: the analysis needs the components plant and controller of "
+                             f"flexcosim's own models (one of {', '.join(registry.names('plant'))} and one of "
+                             f"{', '.join(registry.names('controller'))}), got {given}"])
     return resolved.law, resolved.law_parameters, resolved.plant_parameters, resolved.observer or ObserverOptions()
 
 
@@ -70,8 +77,12 @@ def linear_models(law, law_P, plant_P):
     Both are central-difference Jacobians of the FMU equations at
     :func:`orchestrator.analysis.linearization.equilibrium` with u = 0: the
     plant dx/dt = A_p x + B_p u, y = C_p x from plant state x (q_l, q_m,
-    p_l, p_m) and current command u = i_m [A] (amplifier clipping inactive),
-    y the measurements named by ``law.INPUTS``; the controller
+    p_l, p_m) and current command u = i_m [A], y the measurements named by
+    ``law.INPUTS``. The amplifier is taken in its linear range, tau = k_tau u
+    (its clipping is inactive at u = 0, and a dead zone is left out), and the
+    motors without friction (eq. ``sys`` as published): at rest, in a dead
+    zone or stuck, they are not smooth (:func:`orchestrator.analysis.loop.from_scenario`
+    lists them in ``left_out``). The controller
     dx_c/dt = A_c x_c + B_c y, u = C_c x_c + D_c y.
 
     Parameters
@@ -99,7 +110,7 @@ def linear_models(law, law_P, plant_P):
 
     def plant_f(v):
         x, u = list(v[:8]), v[8:]
-        return flexjoint.derivatives(plant_P, x, flexjoint.motor_torque(plant_P, *u)) + [0.0, 0.0]
+        return flexjoint.derivatives(plant_P, x, [plant_P.k_tau1 * u[0], plant_P.k_tau2 * u[1]]) + [0.0, 0.0]
 
     J = linearization.jacobian(plant_f, np.concatenate([x_eq, [0.0, 0.0]]))
     A_p, B_p = J[:8, :8], J[:8, 8:]
@@ -255,15 +266,22 @@ def analyze(resolved, scan=True):
     dict
         ``model``, ``conditions`` (margin and verdict per gain condition),
         ``eigenvalues`` of the continuous loop, ``hurwitz``,
-        ``decoupled_states``, the sampling settings, ``spectral_radius`` at
-        the scenario's step and ``max_stable_step`` [s] (None: stable on the
-        whole scan; 0.0: unstable at its smallest step).
+        ``decoupled_states``, the sampling settings (``controller_step`` [s],
+        ``observer_method``, ``max_step`` [s], ``algorithm``, the master's
+        ``delay_steps``, and the loop's ``command_delay`` and
+        ``measurement_delay`` [controller samples] and ``computation_delay``
+        [fraction of a step]), ``sensors`` (on the measurement path, taken as
+        unity gain), ``left_out`` (what the linearisation leaves out, per
+        component), ``spectral_radius`` at the scenario's step and
+        ``max_stable_step`` [s] (None: stable on the whole scan; 0.0: unstable
+        at its smallest step). The scan holds the delays in controller samples.
 
     Raises
     ------
     ScenarioError
-        The scenario does not use flexcosim's own plant and controller, or its values are so
-        extreme that the linearisation overflows or its matrices are singular.
+        The scenario's system is not a loop of flexcosim's own plant, sensors and controller that
+        the sampled loop represents exactly (:func:`orchestrator.analysis.loop.from_scenario`), or
+        its values are so extreme that the linearisation overflows or its matrices are singular.
     """
     # The matrices are at most about 20 x 20: BLAS threads only add synchronisation, and they
     # oversubscribe the cores while sweep workers run (measured: 1.34 s against 0.64 s under load).
@@ -279,15 +297,18 @@ def analyze(resolved, scan=True):
 def _analyze(resolved, scan):
     scenario = resolved.scenario
     law, law_P, plant_P, observer = loop_parameters(resolved)
+    timing = loop.from_scenario(resolved)
     method, max_step = observer.observer_method, observer.max_step
     plant, controller = linear_models(law, law_P, plant_P)
     drop = decoupled(controller)
     reduced = reduce(controller, drop)
     eig = np.linalg.eigvals(continuous_loop(plant, controller))
-    algorithm, delay, h = scenario.algorithm, scenario.delay_steps, scenario.controller.step
+    algorithm, h = scenario.algorithm, scenario.controller.step
 
     def radius_of(step):
-        return spectral_radius(sampled_loop(plant, reduced, step, method, max_step, algorithm, delay))
+        return spectral_radius(sampled_loop(plant, reduced, step, method, max_step, algorithm, timing.command_delay,
+                                            computation_delay=timing.computation_delay,
+                                            measurement_delay=timing.measurement_delay))
 
     conditions = {name: dict(margin=float(m), holds=bool(m > 0))
                   for name, m in law.gain_conditions(law_P, plant_P).items()}
@@ -297,7 +318,10 @@ def _analyze(resolved, scan):
         eigenvalues=[[float(e.real), float(e.imag)] for e in eig[order]],
         hurwitz=linearization.is_hurwitz(continuous_loop(plant, reduced)),
         decoupled_states=[law.STATES[i] for i in drop],
-        controller_step=h, observer_method=method, max_step=max_step, algorithm=algorithm, delay_steps=delay,
+        controller_step=h, observer_method=method, max_step=max_step, algorithm=algorithm,
+        delay_steps=scenario.delay_steps, command_delay=timing.command_delay,
+        measurement_delay=timing.measurement_delay, computation_delay=timing.computation_delay,
+        sensors=list(timing.sensors), left_out=list(timing.left_out),
         spectral_radius=radius_of(h), max_stable_step=max_stable_step(radius_of) if scan else None,
         scanned_steps=[SCAN[0], SCAN[1]],
     )

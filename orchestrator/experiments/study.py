@@ -10,8 +10,9 @@ def compare(study, summary):
     """One row per run: the swept values, the predicted spectral radius and both verdicts.
 
     Each run is analysed at its own step (:func:`orchestrator.analysis.sampled_data.analyze`);
-    ``max_stable_step`` is scanned once per controller and observer_method,
-    at the first run of that group.
+    ``max_stable_step`` is scanned once per controller, observer_method and
+    loop timing (algorithm, command, measurement and computation delays), at
+    the first run of that group.
 
     Parameters
     ----------
@@ -45,7 +46,8 @@ def compare(study, summary):
     for values, point in expand(study):
         resolved = resolve(point)
         result = analysis.analyze(resolved, scan=False)
-        group = (point.controller.fmu, result["observer_method"])
+        group = (point.controller.fmu, result["observer_method"], result["algorithm"], result["command_delay"],
+                 result["measurement_delay"], result["computation_delay"])
         if group not in limits_by_group:  # the same for every step of a group: scan once
             limits_by_group[group] = analysis.analyze(resolved)["max_stable_step"]
         run = observed.loc[point.name]
