@@ -16,7 +16,7 @@ import pytest
 from orchestrator import cli
 from orchestrator.cosim import results
 from orchestrator.cosim.scenario import expand, load
-from orchestrator.experiments import paper
+from orchestrator.experiments import hardware, paper
 
 ROOT = Path(__file__).resolve().parents[1]
 C1 = str(ROOT / "scenarios" / "paper_c1.toml")
@@ -111,6 +111,7 @@ def test_every_experiment_scenario_runs(in_process, tmp_path, fmu_dir, name):
 #: (44.4 ms), and 0.5 s lies in C1's stable RK4 window above its first crossing (338 ms), which a probe checks.
 STUDY_STEPS = (0.005, 0.016, 0.05, 0.5)
 STUDY_STOP, EXPERIMENT_STOP = 5.0, 2.0
+HARDWARE_STEPS = (0.001, 0.005)
 
 
 def _rewrite(path, pattern, line):
@@ -127,6 +128,8 @@ def reduced_scenarios(folder):
         _rewrite(path, r"^stop_time = .*$", f"stop_time = {STUDY_STOP if study else EXPERIMENT_STOP}")
         if study:
             _rewrite(path, r'^"controller\.step" = .*$', f'"controller.step" = {list(STUDY_STEPS)}')
+        if path.stem == hardware.STUDY:
+            _rewrite(path, r'^"controller\.step" = .*$', f'"controller.step" = {list(HARDWARE_STEPS)}')
     return folder
 
 
@@ -149,6 +152,14 @@ def test_paper_reproduces_the_experiments_and_the_agreement(tmp_path, fmu_dir):
     assert (out / "step_study" / "summary.csv").is_file()
     comparison = pd.read_csv(out / "step_study_comparison.csv")
     assert set(comparison["converging"]) == {True, False}  # the grid has runs on both sides of a limit
+    hardware_runs = pd.read_csv(out / hardware.STUDY / "summary.csv")
+    assert len(hardware_runs) == 3 * len(HARDWARE_STEPS) * 4  # resolutions x steps x controllers
+    assert (out / hardware.STUDY / hardware.FIGURE).is_file() and f"({hardware.STUDY}/{hardware.FIGURE})" in report
+    claims_table = report.split("## The paper's claims")[1].split("### The hardware study")[0]
+    rows = [line for line in claims_table.splitlines() if line.startswith("| ") and "---" not in line]
+    assert len(rows) == 1 + 4 and all("**" in row for row in rows[1:])  # a computed verdict in every row
+    for name in hardware.EXPERIMENTS:
+        assert results.read(out / f"{name}.csv").table.time.iloc[-1] == EXPERIMENT_STOP
 
 
 def test_run_of_a_sweep_scenario_says_it_runs_the_base_only(tmp_path, fmu_dir, capsys):

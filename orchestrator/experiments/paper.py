@@ -7,7 +7,7 @@ import pandas as pd
 
 from fmus.plant.flexjoint import InitialState
 
-from . import metrics, runs, study, sweeps
+from . import hardware, metrics, runs, study, sweeps
 from ..analysis import sampled_data as analysis
 from ..errors import FlexcosimError
 from ..cosim.results import _atomic_write, ensure_folder
@@ -45,13 +45,15 @@ def _markdown(frame, floatfmt=".4g"):
 
 
 def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
-    """Run the paper's experiments and the step study, and write ``out/report.md``.
+    """Run the paper's experiments, the step study and the hardware study, and write ``out/report.md``.
 
     Every experiment runs (CSV, JSON, figures) and is analysed with each
     observer method; the step study's sweep runs into ``out/step_study/``,
     its runs are compared with the sampled-data prediction
     (``out/step_study_comparison.csv``), and each unstable window between
-    grid points is probed by one more run.
+    grid points is probed by one more run. The hardware experiments
+    (``hw_*``) and the hardware study (``out/hardware_study/``) then test
+    the paper's claims (:mod:`orchestrator.experiments.claims`).
 
     Parameters
     ----------
@@ -86,11 +88,13 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
     step_study = load(scenarios_dir / f"{STUDY}.toml")
     for _, point in expand(step_study):  # every input is checked before anything runs
         resolve(point)
+    hardware_runs, hardware_study = hardware.check(scenarios_dir)
     out = ensure_folder(out)
-    rows, analyses = [], []
+    rows, analyses, nominal = [], [], {}
     for name, resolved in experiments.items():
         scenario = resolved.scenario
         res, m = runs.run(resolved, out, fmu_dir)
+        nominal[name] = res
         log(f"{name}: {res.status}, {res.wall_time:.1f} s")
         rows.append(dict(run=name, controller=scenario.controller.fmu, status=res.status,
                          **{k: m[k] for k in _SHOWN if k in m}))
@@ -123,10 +127,11 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
                            activity_ratio=m["activity_ratio"], agree=(radius < 1.0) == m["converging"]))
     probes = pd.DataFrame(probes)
     _atomic_write(out / "step_study_comparison.csv", lambda h: compared.to_csv(h, index=False))
+    claims_section = hardware.run(hardware_runs, hardware_study, nominal, out, fmu_dir, jobs, log)
     report = out / "report.md"
     facts = _facts(experiments)
-    _atomic_write(report, lambda h: h.write(_report(pd.DataFrame(rows), pd.DataFrame(analyses), compared,
-                                                    bounds, probes, facts)))
+    text = _report(pd.DataFrame(rows), pd.DataFrame(analyses), compared, bounds, probes, facts) + "\n" + claims_section
+    _atomic_write(report, lambda h: h.write(text))
     return report
 
 
@@ -309,7 +314,7 @@ time after which |q_l - q*| stays within 2 % of the step (empty: not settled by 
 Motor 1 is damped with D_m1 = {shared("D_m1", "{:.2g}".format)} N m s/rad, and C1's slowest closed-loop
 mode is {slowest:.2g}/s{time_constant}. {_settled(prop2, prop2_stop)}
 The nominal model has no stiction; the paper's experiments saw a steady-state error, which it
-attributes to friction not in the model.
+attributes to friction not in the model. The hardware model of the last section adds it.
 
 | run | positions | control signals |
 |---|---|---|
