@@ -94,7 +94,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     FlexcosimError
         A scenario, FMU or output-folder problem.
     """
-    from .cosim import interrupts, master
+    from .cosim import interrupts, master, provenance
     from .cosim.resolve import resolve
     from .cosim.system import declared_set_point, open_system
     from .experiments import metrics, runs
@@ -106,6 +106,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
         res = master.run(system, scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+        res.info.update(provenance.describe(resolved, system))
     res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     return res
 

@@ -44,8 +44,14 @@ def test_run_writes_csv_figures_and_prints_metrics(tmp_path, fmu_dir):
                      "--set", "controller.parameters.observer_method=euler", "--set", "controller.step=0.005")
     assert done.returncode == 0, done.stderr
     assert "paper_c1: completed" in done.stdout and "final_error_l1" in done.stdout
-    assert {p.name for p in tmp_path.iterdir()} == {"paper_c1.csv", "paper_c1.json", "paper_c1_positions.png",
-                                                    "paper_c1_control.png"}
+    assert {p.name for p in tmp_path.iterdir()} == {"paper_c1.csv", "paper_c1.json", "paper_c1.units.json",
+                                                    "paper_c1_positions.png", "paper_c1_control.png"}
+    units = pd.read_json(tmp_path / "paper_c1.units.json", typ="series")  # the sidecar, as pandas users read it
+    assert units["time"] == "s" and units["plant.q_l1"] == "rad" and units["controller.i_m1"] == "A"
+    meta = json.loads((tmp_path / "paper_c1.json").read_text())
+    assert meta["versions"]["flexcosim"] and meta["fmus"]["plant"]["file"] == "FlexJointPlant.fmu"
+    assert meta["parameters"]["controller"]["alpha_l1"] == 0.8 and meta["parameters"]["plant"]["a1"] == 0.148
+    assert meta["resolved_scenario"]["controller"]["fmu"] == "SatPbc"
     res = results.read(tmp_path / "paper_c1.csv")
     assert res.table.time.iloc[-1] == 2.0 and res.info["controller_step"] == 0.005
     assert res.info["metrics"]["converging"] is True

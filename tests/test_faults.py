@@ -101,7 +101,7 @@ def clean_summary(tmp_path_factory, fmu_dir, study):
 
 
 def _finished_runs(out):
-    return list(Path(out).glob("small-*.json"))
+    return list(Path(out).glob("small-[0-9][0-9][0-9].json"))  # a run JSON, not its .units.json sidecar
 
 
 @pytest.mark.parametrize("signum, target", [(signal.SIGINT, "group"), (signal.SIGINT, "parent"),
@@ -178,10 +178,10 @@ def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, c
     assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
     log = []
     summary = sweeps.sweep(other, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
-    # its two runs (CSV, JSON), summary.csv and t_metrics.png; sweep.json is rewritten
-    assert log[0] == f"t: replaced 6 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    # its two runs (CSV, JSON, units), summary.csv and t_metrics.png; sweep.json is rewritten
+    assert log[0] == f"t: replaced 8 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
     assert len(summary) == 2
-    assert {json.loads(p.read_text())["delay_steps"] for p in out.glob("t-*.json")} == {1}
+    assert {json.loads(p.read_text())["delay_steps"] for p in out.glob("t-[0-9][0-9][0-9].json")} == {1}
 
 
 def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu_dir):
@@ -264,4 +264,4 @@ def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, 
         sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=lambda line: None)
     log = []
     sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
-    assert log[0].startswith("t: replaced 5 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    assert log[0].startswith("t: replaced 7 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"

@@ -188,7 +188,10 @@ def file_digest(path):
 
 
 def write(results, folder):
-    """Write ``<name>.csv`` (the table, full precision) and then ``<name>.json`` (status), atomically.
+    """Write ``<name>.csv`` (the table), ``<name>.units.json`` (column -> unit) and ``<name>.json``, atomically.
+
+    ``pandas.read_json("<name>.units.json", typ="series")`` gives the units beside a
+    ``pandas.read_csv("<name>.csv")``.
 
     The JSON records the CSV's row count, size and SHA-256 (``csv``), so that
     a CSV cut short or replaced is never taken for this run's (:func:`read`
@@ -217,8 +220,10 @@ def write(results, folder):
         results.table.to_csv(hashing, index=False)  # the shortest repr that reads back exactly: 0.003
         results.info["csv"] = dict(rows=len(results.table), bytes=hashing.size, sha256=hashing.digest.hexdigest())
 
+    units = results.table.attrs.get("units", {})
     try:
         _atomic_write(csv, write_csv)
+        _atomic_write(folder / f"{results.name}.units.json", lambda h: json.dump(units, h, indent=1))
     except OSError as error:
         raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
     write_meta(results, folder)

@@ -7,6 +7,7 @@ from . import metrics, plots
 from ..cosim import interrupts, master, results
 from ..errors import PostprocessError
 from ..fmu.build import built_digest, source_digest
+from ..cosim import provenance
 from ..cosim.system import declared_set_point, open_system
 
 
@@ -139,6 +140,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
             with open_system(resolved, fmu_dir) as system:
                 res = master.run(system, scenario, stop)
                 res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+                res.info.update(provenance.describe(resolved, system))
         except BaseException:
             if created and not any(out_dir.iterdir()):
                 out_dir.rmdir()  # bad input leaves no trace

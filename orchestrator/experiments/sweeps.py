@@ -313,12 +313,15 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
                                  f"({why}); run into a new folder with --out NEW_DIR, "
                                  f"or replace this one with --replace")
         name = old.get("name", "")
-        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json;
-        # without a readable name, the runs are those whose JSON flexcosim wrote (it has a spec_hash)
+        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json,
+        # .units.json; without a readable name, the runs are those whose JSON flexcosim wrote (a spec_hash)
+        def run_of(path):
+            return path.name.removesuffix(".units.json") if path.name.endswith(".units.json") else path.stem
+
         stale = [p for p in Path(out_dir).iterdir() if p.name in ("summary.csv", f"{name}_metrics.png")
                  or (p.suffix in (".csv", ".json", ".png")
-                     and ((name and (p.stem == name or p.stem.startswith(f"{name}-")))
-                          or (not name and _is_run(p.with_suffix(".json")))))]
+                     and ((name and (run_of(p) == name or run_of(p).startswith(f"{name}-")))
+                          or (not name and _is_run(p.with_name(f"{run_of(p)}.json")))))]
         for path in stale:
             path.unlink()
         log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
