@@ -33,7 +33,9 @@ class Float(Real):
 
 #: What a doStep returns for each severity. pythonfmu 0.7.0 turns a true result into fmi2OK and a false
 #: one into fmi2Discard; it has no way for a slave to return fmi2Warning or fmi2Error (an exception
-#: gives fmi2Fatal and crashes the host later). So a step with a warning is fmi2OK, a refused one fmi2Discard.
+#: gives fmi2Fatal and crashes the host later). So pythonfmu's binary returns fmi2OK for a step with a
+#: warning and fmi2Discard for a refused one; the FMU's loader (orchestrator/fmu/loader) raises them to
+#: the status of the message the step logged: fmi2Warning, and fmi2Error for a refused step.
 STEP_RESULTS = {Status.ok: True, Status.warning: True, Status.discard: False, Status.error: False}
 
 #: The value getters pythonfmu calls, with the value a getter returns for a variable it cannot read.

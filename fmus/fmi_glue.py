@@ -20,7 +20,7 @@ the same path. So every method the runtime calls catches BaseException:
 - a KeyboardInterrupt sets :attr:`GlueSlave.interrupted`; inside doStep the
   step is refused with :data:`fmus.faults.INTERRUPTED` in its log message
   and the state is that before the step; in any other call the call
-  completes and the next doStep reports it;
+  completes (a getter or setter logs a warning) and the next doStep reports it;
 - getters return a defined value (NaN for a Real that cannot be computed),
   setters skip a value they cannot set, and setFMUstate refuses anything that
   is not a state of this FMU (see :func:`fmus.faults.checked_state`); each logs.
@@ -39,6 +39,10 @@ interpreter guard is released first; each instance arranges that with
 
 A refused doStep returns the runtime's closest status (``fmi_backend.STEP_RESULTS``):
 fmi3Error in FMI 3.0, fmi2Discard in FMI 2.0 (pythonfmu 0.7.0 cannot return fmi2Error).
+The FMU's Linux binary, a loader in front of the runtime's (``orchestrator/fmu/loader``),
+returns at least the status of the worst message logged during a call, so that what is
+logged here with ``Status.error`` makes the call return fmi2Error / fmi3Error, and a
+``Status.warning`` fmi2Warning / fmi3Warning.
 A doStep changes the instance in one ``__dict__.update``, so that an
 interrupt leaves either the old state or the new one.
 """
@@ -214,12 +218,17 @@ class GlueSlave(fmi.Slave):
 
     # -- FMI calls: each returns a defined result, no exception leaves it (see the module docstring) --
 
-    def _caught(self, call, error):
-        """Log an exception that an FMI call caught; a KeyboardInterrupt is reported by the next doStep."""
+    def _caught(self, call, error, completed=False):
+        """Log an exception that an FMI call caught; a KeyboardInterrupt is reported by the next doStep.
+
+        ``completed``: the call did its work all the same, so an interrupt is only a warning for it (the
+        next doStep is refused with the error); an interrupt in a call that did not complete is an error.
+        """
         if isinstance(error, KeyboardInterrupt):
             self.interrupted = True
             self._pending = self._pending or call
-            self.log(f"{call} was {faults.INTERRUPTED}; the next doStep reports it", Status.error)
+            self.log(f"{call} was {faults.INTERRUPTED}; the next doStep reports it",
+                     Status.warning if completed else Status.error)
         else:
             self.log(f"{call} failed: {error!r}", Status.error)
 
@@ -367,7 +376,7 @@ def _guarded_getter(name, fallback):
             return base(self, vrs)
         except BaseException as error:
             if isinstance(error, KeyboardInterrupt):
-                self._caught(name, error)
+                self._caught(name, error, completed=True)  # the values are read again below
             values = []
             for vr in vrs:
                 try:
@@ -405,7 +414,7 @@ def _guarded_setter(name):
             base(self, vrs, values)
         except BaseException as error:
             if isinstance(error, KeyboardInterrupt):
-                self._caught(name, error)
+                self._caught(name, error, completed=True)  # the values are set again below
             for vr, value in zip(vrs, values):
                 try:
                     base(self, [vr], [value])

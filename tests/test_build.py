@@ -1,5 +1,6 @@
 """flexcosim build: incremental rebuilds, clear failures, wheel installs, and FMU isolation."""
 import ast
+import os
 import shutil
 import subprocess
 import sys
@@ -10,6 +11,7 @@ import pytest
 
 from fmus.controller import sat_pbc
 from orchestrator.registry import MODELS
+from orchestrator.fmu import binary
 from orchestrator.fmu.build import BuildError, build_all, built_digest, default_sources, source_digest
 from orchestrator.cosim.instance import FmuInstance
 
@@ -98,8 +100,74 @@ def test_each_fmu_runs_its_own_code_in_a_shared_interpreter(tmp_path, fmu_paths)
         assert mod2.get(["i_m1", "i_m2"]) == mod.get(["i_m1", "i_m2"])
 
 
+def linux_binaries(fmu, fmi=2):
+    """The FMU's Linux binaries: file name -> bytes."""
+    folder = f"binaries/{binary.PLATFORMS[fmi]}/"
+    with zipfile.ZipFile(fmu) as z:
+        return {n[len(folder):]: z.read(n) for n in z.namelist() if n.startswith(folder)}
+
+
+def test_the_fmus_binary_is_the_loader_in_front_of_pythonfmus(fmu_paths):
+    import pythonfmu
+
+    runtime = (Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so")
+    for model, path in fmu_paths.items():
+        files = linux_binaries(path)
+        assert set(files) == {f"{model}.so", f"{model}_pythonfmu.so"}
+        assert files[f"{model}_pythonfmu.so"] == runtime.read_bytes()
+        assert b"fmi2Instantiate" in files[f"{model}.so"] and files[f"{model}.so"] != runtime.read_bytes()
+        assert binary.has_loader(path, 2)
+        with zipfile.ZipFile(path) as z:
+            assert z.getinfo(f"binaries/linux64/{model}.so").external_attr >> 16 == 0o100755
+
+
+def test_without_a_c_compiler_the_fmus_keep_pythonfmus_binary_and_the_build_says_so(tmp_path, monkeypatch):
+    """No cc or gcc on PATH: the runtime's binary as it is, a note in the log, and an FMU that still runs in
+    a Python host; once a compiler is back, the next build puts the loader in."""
+    sources = copy_sources(tmp_path)
+    empty = tmp_path / "no-compiler"
+    empty.mkdir()
+    path = os.environ["PATH"]
+    monkeypatch.setenv("PATH", str(empty))
+    monkeypatch.delenv("CC", raising=False)
+    assert binary.find_compiler() is None
+    log = []
+    paths = build_all(tmp_path / "out", source_dir=sources, log=log.append)
+    assert log[-1].startswith("note: no C compiler (cc or gcc) on PATH: FlexJointPlant, ")
+    assert "keep pythonfmu's own Linux binary" in log[-1] and "LD_PRELOAD" in log[-1]
+    assert len(log) == len(MODELS) + 1
+    import pythonfmu
+
+    runtime = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    assert linux_binaries(paths["SatPbc"]) == {"SatPbc.so": runtime.read_bytes()}
+    with FmuInstance(paths["SatPbc"], "python-host") as inst:  # a Python host needs no loader
+        inst.initialize()
+        inst.step(0.0, 0.01)
+    log.clear()
+    build_all(tmp_path / "out", source_dir=sources, log=log.append)
+    assert all(" up to date " in line for line in log[:-1]) and log[-1].startswith("note: no C compiler")
+    monkeypatch.setenv("PATH", path)
+    if binary.find_compiler() is None:
+        pytest.skip("no C compiler here either")
+    log.clear()
+    build_all(tmp_path / "out", source_dir=sources, log=log.append)
+    assert all(" built " in line for line in log) and len(log) == len(MODELS)
+    assert all(binary.has_loader(p, 2) for p in paths.values())
+
+
+def test_the_digest_covers_the_loader_sources(tmp_path, monkeypatch):
+    loader = tmp_path / "loader"
+    shutil.copytree(binary.LOADER_DIR, loader)
+    monkeypatch.setattr(binary, "LOADER_DIR", loader)
+    before = {fmi: source_digest("SatPbc", fmi) for fmi in (2, 3)}
+    (loader / "fmi2_loader.c").write_text((loader / "fmi2_loader.c").read_text() + "\n/* changed */\n")
+    assert source_digest("SatPbc", 2) != before[2] and source_digest("SatPbc", 3) == before[3]
+    (loader / "loader_common.h").write_text((loader / "loader_common.h").read_text() + "\n/* changed */\n")
+    assert source_digest("SatPbc", 3) != before[3]
+
+
 def test_build_works_from_an_installed_wheel(tmp_path):
-    """The wheel carries the FMU sources: unpack it, and build with nothing else on the path."""
+    """The wheel carries the FMU sources and the loader's: unpack it, and build with nothing else on the path."""
     wheel_dir = tmp_path / "wheel"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheel_dir), str(ROOT)],
                    check=True, capture_output=True)
@@ -107,10 +175,15 @@ def test_build_works_from_an_installed_wheel(tmp_path):
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as z:
         z.extractall(site)
+    assert {p.name for p in (site / "orchestrator" / "fmu" / "loader").iterdir()} == {
+        "loader_common.h", "fmi2_loader.c", "fmi3_loader.c"}
     out = tmp_path / "out"
     code = ("import sys; sys.path[:0] = [sys.argv[1]]; import orchestrator.fmu.build as b; "
-            "assert b.default_sources().is_relative_to(sys.argv[1]); b.build_all(sys.argv[2], log=print)")
+            "assert b.default_sources().is_relative_to(sys.argv[1]); "
+            "assert b.binary.LOADER_DIR.is_relative_to(sys.argv[1]); b.build_all(sys.argv[2], log=print)")
     done = subprocess.run([sys.executable, "-c", code, str(site), str(out)], cwd=tmp_path,
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert sorted(p.name for p in out.glob("*.fmu")) == sorted(f"{m}.fmu" for m in MODELS)
+    if binary.find_compiler() is not None:
+        assert "note:" not in done.stdout and all(binary.has_loader(p, 2) for p in out.glob("*.fmu"))

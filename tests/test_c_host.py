@@ -1,8 +1,7 @@
-"""The README's C-host example, as a user would run it: gcc, unzip, LD_PRELOAD libpython, compare."""
+"""The README's C-host example, as a user would run it: gcc, unzip, run (nothing preloaded), compare."""
 import os
 import shutil
 import subprocess
-import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -24,13 +23,11 @@ def test_c_host_runs_the_fmus_like_the_python_master(tmp_path, fmu_paths, cosim)
         with zipfile.ZipFile(fmu_paths[model]) as z:
             z.extractall(tmp_path / model)
         dirs.append(str(tmp_path / model))
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
-    assert libpython.is_file(), "the interpreter must be built with a shared libpython"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
-    env["LD_PRELOAD"] = str(libpython)
+    # nothing preloaded: the FMUs' loader finds libpython itself (before: undefined symbol: _Py_NoneStruct)
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "LD_", "FLEXCOSIM"))}
     done = subprocess.run([str(binary), *dirs, "2000", "0.001"], capture_output=True, text=True, env=env,
                           cwd=tmp_path, timeout=120)
-    assert done.returncode == 0, done.stderr
+    assert done.returncode == 0 and done.stderr == "", done.stderr
     rows = np.array([[float(v) for v in line.split()] for line in done.stdout.splitlines()])
     assert rows.shape == (21, 5)
     ours = cosim(scenario(stop=2.0)).table

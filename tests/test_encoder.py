@@ -179,7 +179,8 @@ def test_a_state_with_a_bad_generator_state_is_refused(open_encoder, rng_state):
     bad = json.dumps(dict(json.loads(good), rng_state=rng_state)).encode()
     expected = trajectory(enc, 5, t0=0.01)
     enc.set_state(state)
-    enc.set_state(enc.slave.deserializeFMUState(bad))
+    with pytest.raises(FmuError, match="setFMUstate failed: .*status 3"):  # fmi2Error (before the loader: OK)
+        enc.set_state(enc.slave.deserializeFMUState(bad))
     assert any("setFMUstate refused" in m and "rng_state is not a state of random.Random" in m for m in enc.messages)
     assert np.array_equal(trajectory(enc, 5, t0=0.01), expected)  # unchanged
 

@@ -12,7 +12,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import textwrap
 import zipfile
 from pathlib import Path
@@ -77,7 +76,8 @@ def test_the_fmu_library_touches_no_freed_memory_at_exit(tmp_path, fmu_paths):
 @needs_valgrind
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 def test_the_c_host_example_exits_cleanly_too(tmp_path, fmu_paths):
-    """The C host starts Python through the FMU, so the FMU leaves it alone; host.c releases the libraries."""
+    """The C host, which calls nothing of pythonfmu's: the FMUs' loader loads libpython (no LD_PRELOAD) and
+    releases each pythonfmu binary from an atexit handler, the copy that started Python last."""
     binary = tmp_path / "host"
     subprocess.run(["gcc", "-O2", "-Wall", "-Werror", "-o", str(binary), str(C_HOST), "-ldl"], check=True)
     dirs = []
@@ -85,8 +85,7 @@ def test_the_c_host_example_exits_cleanly_too(tmp_path, fmu_paths):
         with zipfile.ZipFile(fmu_paths[model]) as z:
             z.extractall(tmp_path / model)
         dirs.append(str(tmp_path / model))
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
-    env["LD_PRELOAD"] = str(Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY"))
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "LD_", "FLEXCOSIM"))}
     log = tmp_path / "valgrind.log"
     done = subprocess.run([*VALGRIND, f"--log-file={log}", str(binary), *dirs, "5", "0.001"], capture_output=True,
                           text=True, env=env, cwd=tmp_path, timeout=300, check=False)

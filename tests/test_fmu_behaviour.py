@@ -206,11 +206,12 @@ def test_saturation_holds_under_an_unstable_discretisation(open_fmu):
     ("FlexJointPlant", {"rtol": -1.0}, "rtol"),
 ])
 def test_bad_parameters_fail_initialisation_with_their_name(fmu_paths, model, params, message):
-    """The FMU logs an fmi2Error naming the parameter, then refuses to step (fmi2Discard)."""
+    """The FMU logs an fmi2Error naming the parameter, exitInitializationMode returns fmi2Error, and every
+    doStep is refused (fmi2Error; fmi2Discard before the loader)."""
     with FmuInstance(fmu_paths[model], "bad") as inst:
         with pytest.raises(FmuError, match=f"initialisation failed: .*{message}"):
             inst.initialize(params)
-        with pytest.raises(FmuError, match=f"doStep .*failed.*discard.*refused.*{message}"):
+        with pytest.raises(FmuError, match=f"doStep .*failed.*status 3 \\(error\\).*refused.*{message}"):
             inst.step(0.0, 1e-3)
 
 

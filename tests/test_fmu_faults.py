@@ -1,9 +1,10 @@
 """Wrong calls and bad values (issue 8): every FMU call returns a defined status and nothing crashes the host.
 
 pythonfmu 0.7.0 lets an FMI 2.0 slave return only fmi2OK or fmi2Discard from doStep (an exception
-becomes fmi2Fatal, and the host crashes later), and only fmi2OK from every other call. So a refused
-doStep is fmi2Discard (2) in FMI 2.0 and fmi3Error (3) in FMI 3.0; the other calls return OK and log
-the error. The cases that crashed the process before are run in a subprocess, so that a crash is a
+becomes fmi2Fatal, and the host crashes later), and only fmi2OK from every other call. The FMUs log
+what goes wrong, and their loader (orchestrator/fmu/loader) makes a call during which an error was
+logged return fmi2Error / fmi3Error (3): a refused doStep, a refused setFMUstate, a value that cannot
+be read. The cases that crashed the process before are run in a subprocess, so that a crash is a
 failed assertion (a negative return code), not a lost test session.
 """
 import json
@@ -29,8 +30,8 @@ from orchestrator.registry import MODELS
 
 ROOT = Path(__file__).resolve().parents[1]
 FATAL = 4
-#: The status of a refused doStep: fmi2Discard (pythonfmu 0.7.0 has no fmi2Error for a slave), fmi3Error.
-REFUSED = {2: 2, 3: 3}
+#: The status of a refused call: fmi2Error (the loader's, from the error logged), fmi3Error.
+REFUSED = {2: 3, 3: 3}
 PLANT_OUTPUTS = [s.name for s in flexjoint.OUTPUTS]
 
 
@@ -66,7 +67,7 @@ def open_fmu(fmu_file):
 
 
 def all_messages(*instances):
-    """Every message of the instances: pythonfmu may deliver one to another instance's logger."""
+    """Every message of the instances (each reaches its own instance: orchestrator.cosim.instance)."""
     return [m for inst in instances for m in inst.messages]
 
 
@@ -383,15 +384,20 @@ _BAD_STATES = """
     for name, (data, targets) in bad.items():
         for inst in targets:
             for attempt in range(2):
-                before, seen = blob(inst), len(plant.messages) + len(ctrl.messages)
+                before, seen = blob(inst), len(inst.messages)
                 try:
-                    state = inst.slave.deserializeFMUState(data)
-                    inst.slave.setFMUState(state)
-                    inst.slave.freeFMUState(state)
+                    state = inst.slave.deserializeFMUState(data)  # OK: setFMUstate checks what it is
                 except FMICallException as error:
-                    failures[f"{name} -> {inst.name}"] = error.status
+                    failures[f"{name} -> {inst.name}"] = f"deserialize: {error.status}"
                     continue
-                new = (plant.messages + ctrl.messages)[seen:]
+                try:
+                    inst.slave.setFMUState(state)
+                    failures[f"{name} -> {inst.name}"] = "setFMUstate returned OK"
+                except FMICallException as error:
+                    if error.status != 3:  # fmi2Error / fmi3Error, never fatal
+                        failures[f"{name} -> {inst.name}"] = error.status
+                inst.slave.freeFMUState(state)
+                new = inst.messages[seen:]
                 if blob(inst) != before or not any("setFMUstate refused" in m for m in new):
                     failures[f"{name} -> {inst.name}"] = new
     for inst in (plant, ctrl):
@@ -406,8 +412,9 @@ _BAD_STATES = """
 
 
 def test_deserializing_bytes_that_are_not_a_state_changes_nothing(fmu_file):
-    """Each bad blob, twice, on each instance: deSerializeFMUstate and setFMUstate return without fmi2Fatal,
-    setFMUstate logs why it refuses, the instance is unchanged and steps on. (Before: fmi2Fatal, then a crash.)"""
+    """Each bad blob, twice, on each instance: deSerializeFMUstate returns OK, setFMUstate refuses it with
+    fmi2Error / fmi3Error (never fmi2Fatal) and logs why, to that instance; the instance is unchanged and steps
+    on. (Before the loader: OK; before the glue's checks: fmi2Fatal, then a crash.)"""
     done = run_isolated(_BAD_STATES, fmu_file("FlexJointPlant"), fmu_file("SatIntPbc"))
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout.splitlines()[-1])
@@ -415,7 +422,7 @@ def test_deserializing_bytes_that_are_not_a_state_changes_nothing(fmu_file):
 
 
 _OVERFLOW = """
-    import json, math, sys
+    import ctypes, json, math, sys
     from fmpy.fmi1 import FMICallException
     from orchestrator.cosim.instance import FmuInstance
 
@@ -424,23 +431,33 @@ _OVERFLOW = """
     ctrl = FmuInstance(sys.argv[2], "ctrl")
     ctrl.initialize()
     result = {}
-    get = lambda inst, refs: list((inst.slave.getFloat64 if inst.fmi3 else inst.slave.getReal)(refs))
+
+    def get(inst, refs):
+        # the values and the status of one get call (fmpy raises on a status above warning and drops them)
+        vr, values = (ctypes.c_uint32 * len(refs))(*refs), (ctypes.c_double * len(refs))()
+        if inst.fmi3:
+            status = inst.slave.dll.fmi3GetFloat64(ctypes.c_void_p(inst.slave.component), vr, ctypes.c_size_t(len(refs)),
+                                                    values, ctypes.c_size_t(len(refs)))
+        else:
+            status = inst.slave.dll.fmi2GetReal(ctypes.c_void_p(inst.slave.component), vr, ctypes.c_size_t(len(refs)),
+                                                 values)
+        return list(values), status
+
     for inst in (plant, ctrl):
         names = inst.names("output")
         if inst is ctrl:
             inst.set(["q_m1"], [1e200])  # H_c = K_I/2 (q_m1 - q_ref)^2 overflows
-        try:
-            one_by_one = [get(inst, inst.refs([n]))[0] for n in names]
-            together = get(inst, inst.refs(names))
-        except FMICallException as error:
-            result[inst.name] = error.status
-            continue
-        result[inst.name] = dict(zip(names, map(repr, together)), same=repr(one_by_one) == repr(together))
-    try:  # a value reference that does not exist: NaN, and the setter skips it
-        result["unknown"] = repr(get(plant, [9999, plant.refs(["q_l2"])[0]]))
+        one_by_one = [get(inst, inst.refs([n])) for n in names]
+        together, status = get(inst, inst.refs(names))
+        result[inst.name] = dict(zip(names, map(repr, together)), same=repr([v[0][0] for v in one_by_one]) == repr(together),
+                                 statuses=[v[1] for v in one_by_one] + [status])
+    values, status = get(plant, [9999, plant.refs(["q_l2"])[0]])  # a value reference that does not exist: NaN
+    result["unknown"] = [repr(values), status]
+    try:  # and the setter skips it
         (plant.slave.setFloat64 if plant.fmi3 else plant.slave.setReal)([9999], [1.0])
+        result["unknown set"] = 0
     except FMICallException as error:
-        result["unknown"] = error.status
+        result["unknown set"] = error.status
     result["messages"] = plant.messages + ctrl.messages
     plant.close()
     ctrl.close()
@@ -450,18 +467,20 @@ _OVERFLOW = """
 
 def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
     """getReal of every output after an init whose H overflows (q_l1_0 = 1e308) returns, without fmi2Fatal:
-    H = inf; a controller output that cannot be computed is NaN; each is logged."""
+    H = inf, with a warning (fmi2Warning the first time it is seen); a controller output that cannot be
+    computed is NaN, with an error (fmi2Error); an unknown value reference likewise. Each is logged."""
     done = run_isolated(_OVERFLOW, fmu_file("FlexJointPlant"), fmu_file("PiPbc"))
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])
     plant, ctrl, messages = result["plant"], result["ctrl"], result["messages"]
-    assert isinstance(plant, dict) and isinstance(ctrl, dict), result  # before: status 4, fmi2Fatal
     assert plant["q_l1"] == "1e+308" and plant["H"] == "inf" and plant["same"]
-    assert plant["fault"] == "0.0"
+    # the outputs are computed once, by the first read: that call reports the warning or the error
+    assert plant["fault"] == "0.0" and plant["statuses"] == [1] + [0] * len(PLANT_OUTPUTS)
     assert ctrl["H_c"] == "nan" and ctrl["same"]
+    assert ctrl["statuses"][0] == 3 and set(ctrl["statuses"][1:]) == {0}  # before the loader: 0; before that: 4
     assert any("output H = inf" in m for m in messages), messages
     assert any("[error] outputs at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages
-    assert result["unknown"] == "[nan, 0.0]"
+    assert result["unknown"] == ["[nan, 0.0]", 3] and result["unknown set"] == 3
     assert any("value reference 9999 (no such variable)" in m for m in messages), messages
 
 
@@ -491,13 +510,14 @@ def test_state_checks_name_the_problem():
 @pytest.mark.parametrize("model", ["SatPbc", "FlexJointPlant"])
 def test_a_fixed_parameter_set_after_initialisation_is_refused(fmu_paths, model):
     """Before, setReal(K_c1, -3) after exitInitializationMode returned OK and getReal then reported -3
-    while the law went on with 5."""
-    from orchestrator.cosim.instance import FmuInstance
+    while the law went on with 5. Now the value is kept and the call returns fmi2Error (the loader's)."""
+    from orchestrator.cosim.instance import FmuError, FmuInstance
 
     name = {"SatPbc": "K_c1", "FlexJointPlant": "D_m1"}[model]
     with FmuInstance(fmu_paths[model], f"fixed-{model}") as inst:
         inst.initialize({})
         before = inst.get([name])
-        inst.set([name], [-3.0])
+        with pytest.raises(FmuError, match="setReal failed: fmi2SetReal failed with status 3 \\(error\\)"):
+            inst.set([name], [-3.0])
         assert inst.get([name]) == before
         assert any("after initialisation refused: a fixed parameter" in m and name in m for m in inst.messages)

@@ -1,14 +1,16 @@
 /* A minimal FMI 2.0 co-simulation host in C: FlexJointPlant + SatPbc, gauss-seidel at a fixed step.
  *
  * Build:  gcc -O2 -o host host.c -ldl
- * Run:    LD_PRELOAD=$(python3 -c "import sysconfig as s; print(s.get_config_var('LIBDIR') + '/' +
- *                      s.get_config_var('LDLIBRARY'))") ./host PLANT_DIR CONTROLLER_DIR STEPS STEP
+ * Run:    ./host PLANT_DIR CONTROLLER_DIR STEPS STEP
  * where PLANT_DIR and CONTROLLER_DIR are the unzipped FlexJointPlant.fmu and SatPbc.fmu.
  * It prints the time and the four angles after every 100 steps, and the final row.
  *
- * pythonfmu FMUs run Python code, so the host process needs libpython. A Python host has it; a C
- * host must load it first (LD_PRELOAD), since the FMU's binary does not link it. */
+ * It is a plain FMI host: it knows nothing of Python. The FMUs run Python code, and their binary (a loader
+ * in front of pythonfmu's) loads libpython into the process itself when the host has none, and releases
+ * pythonfmu's runtime at exit (README, "A C host on Linux"). Messages of status discard and worse go to
+ * stderr, each with the name of its instance. */
 #include <dlfcn.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -42,8 +44,15 @@ typedef struct {
     void (*free_instance)(fmi2Component);
 } Fmu;
 
+/* The FMI 2.0 logger: `message` is a printf format for the arguments that follow. */
 static void logger(void *env, const char *name, fmi2Status status, const char *category, const char *message, ...) {
-    if (status > 1) fprintf(stderr, "[%s] status %d: %s\n", name, status, message);
+    if (status <= 1) return;
+    va_list args;
+    va_start(args, message);
+    fprintf(stderr, "[%s] status %d: ", name, status);
+    vfprintf(stderr, message, args);
+    fputc('\n', stderr);
+    va_end(args);
 }
 
 static void die(const char *what, const char *detail) {
@@ -139,13 +148,5 @@ int main(int argc, char **argv) {
     ctrl.terminate(ctrl.c);
     plant.free_instance(plant.c);
     ctrl.free_instance(ctrl.c);
-    /* pythonfmu's library writes into its freed PyState block at exit() unless it was released
-       before (README, "An abort at exit"). The plant's, loaded first, started the interpreter:
-       releasing it finalizes Python, so it goes last. */
-    Fmu *loaded[2] = {&ctrl, &plant};
-    for (int i = 0; i < 2; i++) {
-        void (*release)(void) = (void (*)(void))dlsym(loaded[i]->lib, "finalizePythonInterpreter");
-        if (release) release();
-    }
     return 0;
 }

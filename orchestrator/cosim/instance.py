@@ -1,13 +1,17 @@
 """One FMU instance driven through fmpy at the FMU2Slave level, by variable name."""
+import ctypes
 import difflib
+import itertools
 import os
 import shutil
 import tempfile
+import weakref
 import zipfile
 from pathlib import Path
 
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 from fmpy.simulation import instantiate_fmu
 
 from ..errors import FlexcosimError
@@ -20,6 +24,26 @@ class FmuError(FlexcosimError):
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _FATAL = 4  # fmi2Fatal and fmi3Fatal: no further call is allowed on any instance, not even freeInstance
+
+#: The live FMI 2.0 instances by the componentEnvironment of their callbacks (see :func:`_fmi2_log`).
+_BY_ENVIRONMENT = weakref.WeakValueDictionary()
+_ENVIRONMENTS = itertools.count(1)
+
+
+def _fmi2_log(environment, *message):
+    """The one FMI 2.0 logger of every instance: each message goes to the instance that its componentEnvironment names.
+
+    fmpy formats FMI 2.0 messages in a native proxy (``fmpy.logging.addLoggerProxy``) that keeps a single,
+    process-wide target, the logger of the latest ``addLoggerProxy``: with one logger per instance, every
+    message would reach the instance created last. So every instance registers this same function, and the
+    componentEnvironment, which the FMU passes back with each message, says whose message it is.
+    """
+    instance = _BY_ENVIRONMENT.get(environment)
+    if instance is not None:
+        instance._log(environment, *message)
+
+
+_FMI2_LOGGER = fmi2CallbackLoggerTYPE(_fmi2_log)  # kept for the whole process: fmpy's proxy points at it
 
 
 def read_description(path):
@@ -159,14 +183,37 @@ class FmuInstance:
         _check_pythonfmu_files(self.path, self.description)
         self._unzip = _extract(self.path)
         try:
-            self.slave = instantiate_fmu(self._unzip, self.description, fmi_type="CoSimulation", debug_logging=True,
-                                         logger=self._log)
+            if self.description.fmiVersion == "2.0":
+                self.slave = self._instantiate_fmi2()
+            else:
+                self.slave = instantiate_fmu(self._unzip, self.description, fmi_type="CoSimulation",
+                                             debug_logging=True, logger=self._log)
         except Exception as error:
             shutil.rmtree(self._unzip, ignore_errors=True)
             raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
         self._vr = {name: v.valueReference for name, v in self.variables.items()}
         self.fmi3 = self.description.fmiVersion.startswith("3")
         self._do_step = self.slave.doStep
+
+    def _instantiate_fmi2(self):
+        """The FMU2Slave, instantiated as fmpy's ``instantiate_fmu`` does, with callbacks that name this instance."""
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = _FMI2_LOGGER
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        callbacks.componentEnvironment = environment = next(_ENVIRONMENTS)
+        try:  # fmpy's native proxy formats a message's printf arguments, which ctypes cannot pass to Python
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(callbacks))
+        except Exception:  # noqa: BLE001 - without it the messages arrive unformatted
+            pass
+        _BY_ENVIRONMENT[environment] = self
+        slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzip,
+                          modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=None,
+                          fmiCallLogger=None, requireFunctions=True)
+        slave.instantiate(callbacks=callbacks, loggingOn=True)
+        return slave
 
     def _log(self, *args):
         # FMI 2.0: (environment, instance, status, category, message); FMI 3.0: (environment, status, category,
@@ -229,10 +276,16 @@ class FmuInstance:
         for name, value in parameters.items():
             setter = setters[self.variables[name].type]
             self._call(f"setting {name}", setter, self.refs([name]), [value])
-        self._call("exitInitializationMode", self.slave.exitInitializationMode)
+        try:  # an FMU that logs an error returns fmi2Error / fmi3Error (flexcosim's do), or may return OK
+            self.slave.exitInitializationMode()
+            failure = None
+        except Exception as error:
+            failure = self._failed("exitInitializationMode", error)
         errors = [m for m in self.messages if m.startswith(("[error]", "[fatal]"))]
         if errors:
             raise FmuError(f"{self.name}: initialisation failed: {errors[-1]}")
+        if failure is not None:
+            raise failure
 
     def _real_call(self, names, fmi2_function, fmi3_function):
         """A no-argument call of a Real get/set function over preallocated ctypes buffers, and its values."""

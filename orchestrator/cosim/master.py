@@ -192,7 +192,8 @@ def run(system, scenario, stop=None):
 def _interrupted(instances):
     """True if an FMU's last log message says that a KeyboardInterrupt cut one of its calls short.
 
-    pythonfmu may deliver a message to the logger of another instance than its own, so every
-    instance's last message is read.
+    Every instance's last message is read. (Each message reaches its own instance now, see
+    :mod:`orchestrator.cosim.instance`; before, fmpy's logging proxy gave them all to the instance
+    created last.)
     """
     return any(faults.INTERRUPTED in m for inst in instances for m in inst.messages[-1:])

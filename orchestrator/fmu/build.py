@@ -10,7 +10,12 @@ different models, or built from different sources, never share a module;
 instances of one FMU share identical ones.
 
 The digest also makes rebuilding incremental: an FMU whose entry script
-already carries the current digest is left as it is.
+already carries the current digest is left as it is. The digest covers the
+C loader's sources too (:mod:`orchestrator.fmu.binary`): the build compiles
+it with the system C compiler and puts it in front of pythonfmu's Linux
+binary, so that hosts that are not Python load the FMU without preloading
+libpython. Without a compiler the FMU keeps pythonfmu's binary (and the build
+says so); an FMU built that way is rebuilt once a compiler is there.
 """
 import ast
 import hashlib
@@ -24,6 +29,7 @@ from pathlib import Path
 
 from ..errors import FlexcosimError
 from ..registry import MODELS
+from . import binary
 
 DEFAULT_OUT = Path("build") / "fmus"
 #: FMI version -> (runtime package, its builder module, its backend module in ``fmus``)
@@ -153,6 +159,8 @@ def digest(source_dir, model, files, fmi=2):
 
     Each file counts with its relative path and its bytes; for
     :data:`BACKEND` the bytes are those of the FMI version's backend file.
+    The FMI version's C loader sources (:func:`orchestrator.fmu.binary.loader_sources`)
+    count too, whether or not a build can compile them.
 
     Parameters
     ----------
@@ -176,6 +184,8 @@ def digest(source_dir, model, files, fmi=2):
         The FMI version's runtime (pythonfmu or pythonfmu3) is not installed.
     """
     h = hashlib.sha256(f"{model}\nFMI {fmi}\n{RUNTIMES[fmi][0]} {_runtime_version(fmi)}\n".encode())
+    for source in binary.loader_sources(fmi):  # the C loader in front of the runtime's binary
+        h.update(b"loader/" + source.name.encode() + b"\0" + source.read_bytes() + b"\0")
     for rel in files:
         source = Path(source_dir) / (RUNTIMES[fmi][2] if rel == BACKEND else rel)
         h.update(rel.as_posix().encode() + b"\0" + source.read_bytes() + b"\0")
@@ -255,7 +265,23 @@ def _check_sources(source_dir, fmi):
         raise BuildError(f"{RUNTIMES[fmi][0]} is not installed: pip install {RUNTIMES[fmi][0]}") from None
 
 
-def _build_one(model, module, source_dir, files, key, out_dir, fmi):
+class _Loader:
+    """The FMI version's compiled loader for one :func:`build_all`, compiled on first use into ``folder``."""
+
+    def __init__(self, fmi, folder):
+        self.fmi, self.folder = fmi, folder
+        self._done, self.path, self.reason = False, None, None
+
+    def get(self):
+        """The compiled loader's path, or None (then :attr:`reason` says why)."""
+        if not self._done:
+            self._done = True
+            runtime = f"{RUNTIMES[self.fmi][0]} {_runtime_version(self.fmi)}"
+            self.path, self.reason = binary.compile_loader(self.fmi, runtime, self.folder)
+        return self.path
+
+
+def _build_one(model, module, source_dir, files, key, out_dir, fmi, loader=None):
     runtime, builder, backend = RUNTIMES[fmi]
     with tempfile.TemporaryDirectory(prefix="flexcosim_build_") as tmp:
         tmp = Path(tmp)
@@ -274,6 +300,11 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi):
         built = dest / f"{model}.fmu"
         if done.returncode != 0 or not built.is_file():
             raise BuildError(f"{runtime} failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
+        if loader is not None:
+            try:
+                binary.install(built, loader, fmi)
+            except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+                raise BuildError(f"cannot put the loader into {model}.fmu: {error}") from None
         target = out_dir / f"{model}.fmu"
         shutil.move(str(built), str(target.with_suffix(".fmu.part")))
         target.with_suffix(".fmu.part").replace(target)
@@ -293,7 +324,7 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     force : bool
         Rebuild even when the FMU is up to date.
     log : callable, optional
-        Called with one line of progress per FMU.
+        Called with one line of progress per FMU, then with a note if an FMU is without the loader.
     fmi : int
         FMI version: 2 (pythonfmu) or 3 (pythonfmu3); default folder ``build/fmus`` or ``build/fmus/fmi3``.
 
@@ -301,6 +332,13 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     -------
     dict
         Model name -> path (:class:`pathlib.Path`) of its FMU, in registry order.
+
+    Notes
+    -----
+    The Linux binary of each FMU is the C loader of :mod:`orchestrator.fmu.binary`
+    where a C compiler (``$CC``, ``cc`` or ``gcc``) is on PATH; otherwise the FMU
+    keeps the runtime's own binary and ``log`` gets a line that says so. An FMU
+    without the loader counts as out of date while a compiler is there.
 
     Raises
     ------
@@ -316,16 +354,25 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise BuildError(f"cannot create the output folder {out_dir}: {error.strerror}") from None
-    paths = {}
-    for model, entry in MODELS.items():
-        files, key = _bundle(source_dir, model, fmi)
-        target = out_dir / f"{model}.fmu"
-        if not force and built_digest(target) == key:
-            status = "up to date"
-        else:
-            _build_one(model, entry.fmu_module, source_dir, files, key, out_dir, fmi)
-            status = "built"
-        paths[model] = target
-        if log:
-            log(f"{model:15s} {status:10s} {target}")
+    paths, without_loader = {}, []
+    with tempfile.TemporaryDirectory(prefix="flexcosim_loader_") as folder:
+        loader = _Loader(fmi, folder)
+        for model, entry in MODELS.items():
+            files, key = _bundle(source_dir, model, fmi)
+            target = out_dir / f"{model}.fmu"
+            # up to date: the digest matches, and the loader is in, or cannot be compiled here
+            if not force and built_digest(target) == key and (binary.has_loader(target, fmi) or loader.get() is None):
+                status = "up to date"
+            else:
+                _build_one(model, entry.fmu_module, source_dir, files, key, out_dir, fmi, loader.get())
+                status = "built"
+            if not binary.has_loader(target, fmi):
+                without_loader.append(model)
+            paths[model] = target
+            if log:
+                log(f"{model:15s} {status:10s} {target}")
+    if log and without_loader:
+        log(f"note: {loader.reason}: {', '.join(without_loader)} keep "
+            f"{RUNTIMES[fmi][0]}'s own Linux binary, which loads only into a process that has libpython loaded "
+            f"already (a Python host, or a C host with LD_PRELOAD=libpython3.x.so)")
     return paths
