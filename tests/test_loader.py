@@ -319,6 +319,12 @@ def test_without_libpython_the_loader_says_what_it_tried(tmp_path, fmu_paths, pr
     library = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
     messages, statuses, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(**{binary.LIBPYTHON_ENV: str(library)}))
     assert done.returncode == 0 and statuses[(1, "doStep")] == 0, done.stdout + done.stderr
+    conda = tmp_path / "conda"  # one of the searched names, in $CONDA_PREFIX/lib
+    (conda / "lib").mkdir(parents=True)
+    (conda / "lib" / "libpython3.98.so.1.0").symlink_to(library)
+    messages, statuses, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(CONDA_PREFIX=str(conda)))
+    assert done.returncode == 0 and statuses[(1, "doStep")] == 0, done.stdout + done.stderr
+    assert (1, 0, f"Python for this process loaded from {conda}/lib/libpython3.98.so.1.0") in messages
 
 
 # -- 3. Python hosts: the host's own Python; each message to its instance; honest statuses ----------------------
@@ -441,3 +447,77 @@ def test_fmi3_functions_pythonfmu3_would_abort_on_return_an_error(fmu3_root):
     lines = done.stdout.splitlines()
     assert lines[:3] == ["3", "3", "3"]
     assert "this FMU does not support fmi3GetFloat32" in lines[3]
+
+
+# A Python host of any version, standard library only: plant and SatPbc in a gauss-seidel loop through ctypes.
+_CTYPES_LOOP = """
+    import ctypes, json, pathlib, sys, tempfile, zipfile, xml.etree.ElementTree as ET
+
+    LOGGER = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p)
+    messages = []
+
+    class Callbacks(ctypes.Structure):
+        _fields_ = [("logger", LOGGER), ("allocateMemory", ctypes.c_void_p), ("freeMemory", ctypes.c_void_p),
+                    ("stepFinished", ctypes.c_void_p), ("componentEnvironment", ctypes.c_void_p)]
+
+    callbacks = Callbacks(LOGGER(lambda env, name, status, category, message: messages.append(message.decode())))
+    fmus = {}
+    for role, path in (("plant", sys.argv[1]), ("ctrl", sys.argv[2])):
+        folder = pathlib.Path(tempfile.mkdtemp())
+        zipfile.ZipFile(path).extractall(folder)
+        md = ET.parse(folder / "modelDescription.xml").getroot()
+        lib = ctypes.CDLL(str(folder / "binaries" / "linux64" / (md.find("CoSimulation").get("modelIdentifier") + ".so")))
+        lib.fmi2Instantiate.restype = ctypes.c_void_p
+        c = ctypes.c_void_p(lib.fmi2Instantiate(role.encode(), 1, md.get("guid").encode(),
+                                                (folder / "resources").as_uri().encode(), ctypes.byref(callbacks), 0, 1))
+        refs = {v.get("name"): int(v.get("valueReference")) for v in md.find("ModelVariables")}
+        lib.fmi2SetupExperiment(c, 0, ctypes.c_double(0), ctypes.c_double(0), 0, ctypes.c_double(0))
+        lib.fmi2EnterInitializationMode(c)
+        assert lib.fmi2ExitInitializationMode(c) == 0
+        fmus[role] = lib, c, refs
+
+    def io(role, names, values=None):
+        lib, c, refs = fmus[role]
+        vr = (ctypes.c_uint * len(names))(*[refs[n] for n in names])
+        buffer = (ctypes.c_double * len(names))(*(values or []))
+        assert (lib.fmi2SetReal if values else lib.fmi2GetReal)(c, vr, len(names), buffer) == 0
+        return list(buffer)
+
+    Q, U, h = ["q_l1", "q_l2", "q_m1", "q_m2"], ["i_m1", "i_m2"], 0.01
+    for k in range(100):
+        io("ctrl", Q, io("plant", Q))
+        io("plant", U, io("ctrl", U))
+        for role in ("plant", "ctrl"):
+            lib, c, _ = fmus[role]
+            assert lib.fmi2DoStep(c, ctypes.c_double(k * h), ctypes.c_double(h), 1) == 0
+    print(json.dumps(dict(q=io("plant", Q), version=list(sys.version_info[:2]), messages=messages)))
+    for lib, c, _ in fmus.values():
+        lib.fmi2Terminate(c)
+        lib.fmi2FreeInstance(c)
+"""
+
+
+def other_pythons():
+    """Interpreters of other Python versions installed beside this one (pyenv), each with its version."""
+    found = []
+    for prefix in sorted(Path(sys.base_prefix).parent.glob("3.1[0-9]*")):
+        executable = prefix / "bin" / "python3"
+        if executable.is_file() and not prefix.samefile(sys.base_prefix):
+            found.append(executable)
+    return found
+
+
+@pytest.mark.parametrize("python", [Path(sys.executable)] + other_pythons(), ids=lambda p: p.parent.parent.name)
+def test_python_hosts_of_any_version_run_the_fmus_with_their_own_python(tmp_path, fmu_paths, cosim, python):
+    """Run in a Python host, the loader loads no libpython of its own; 3.10 to 3.13 compute the same loop."""
+    from conftest import scenario
+
+    done = subprocess.run([str(python), "-c", textwrap.dedent(_CTYPES_LOOP), str(fmu_paths["FlexJointPlant"]),
+                           str(fmu_paths["SatPbc"])], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                          env={k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))})
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert not any("loaded from" in m for m in result["messages"]), result["messages"]
+    ours = cosim(scenario(h_c=0.01, h_p=0.01, stop=1.0)).table
+    expected = ours[["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]].to_numpy()[-1]
+    assert max(abs(a - b) for a, b in zip(result["q"], expected)) <= 1e-12, (result["q"], expected)

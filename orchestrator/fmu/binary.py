@@ -42,7 +42,18 @@ CONFIG_HEADER = "flexcosim_loader_config.h"
 
 
 def loader_sources(fmi):
-    """The loader's C files for an FMI version (2 or 3), in the order they enter the FMU's digest."""
+    """The loader's C files for an FMI version, in the order they enter the FMU's digest.
+
+    Parameters
+    ----------
+    fmi : int
+        2 or 3.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The common header, then the version's source.
+    """
     return [LOADER_DIR / COMMON, LOADER_DIR / SOURCES[fmi]]
 
 
@@ -86,7 +97,19 @@ def libpython_record():
 
 
 def libpython_names(version):
-    """The libpython file names the loader asks the dynamic linker for: ``version``'s first, then the others."""
+    """The libpython file names the loader asks the dynamic linker for.
+
+    Parameters
+    ----------
+    version : str
+        The build's Python version, e.g. ``"3.11"``: its names come first, then those of
+        :data:`LIBPYTHON_VERSIONS`, newest first.
+
+    Returns
+    -------
+    list of str
+        ``libpython3.X.so.1.0`` and ``libpython3.X.so`` for each version.
+    """
     versions = [version] + [v for v in LIBPYTHON_VERSIONS if v != version]
     return [f"libpython{v}{suffix}" for v in versions for suffix in (".so.1.0", ".so")]
 
@@ -107,6 +130,11 @@ def config_header(runtime):
     ----------
     runtime : str
         E.g. ``"pythonfmu 0.7.0"``, for the loader's messages.
+
+    Returns
+    -------
+    str
+        The C header ``flexcosim_loader_config.h``.
     """
     paths, version = libpython_record()
     listed = lambda items: "".join(f"{_c_string(i)}, " for i in items)  # noqa: E731
@@ -165,7 +193,20 @@ def _identifier(archive):
 
 
 def has_loader(fmu, fmi):
-    """True if the FMU file's Linux binary is the loader (pythonfmu's is beside it, renamed)."""
+    """Whether an FMU file's Linux binary is the loader (pythonfmu's beside it, renamed).
+
+    Parameters
+    ----------
+    fmu : path-like
+        An ``.fmu`` file, which need not exist.
+    fmi : int
+        Its FMI version, 2 or 3.
+
+    Returns
+    -------
+    bool
+        False also for a missing or unreadable file.
+    """
     try:
         with zipfile.ZipFile(fmu) as archive:
             return f"binaries/{PLATFORMS[fmi]}/{_identifier(archive)}{RUNTIME_SUFFIX}" in archive.namelist()
@@ -178,6 +219,15 @@ def install(fmu, loader, fmi):
 
     ``binaries/<platform>/<model>.so`` becomes ``<model>_pythonfmu.so`` and the
     loader takes its name; every other entry is copied as it is.
+
+    Parameters
+    ----------
+    fmu : path-like
+        The ``.fmu`` file, as the runtime's builder wrote it.
+    loader : path-like
+        The compiled loader (:func:`compile_loader`).
+    fmi : int
+        The FMU's FMI version, 2 or 3.
 
     Raises
     ------

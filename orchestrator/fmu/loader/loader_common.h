@@ -142,20 +142,18 @@ static int fc_load_libpython(char *error, size_t size) {
     for (const char *const *n = fc_names; *n; n++)
         if (fc_try(*n, 0, tried, sizeof tried)) return 1;
     const char *conda = getenv("CONDA_PREFIX");
-    char path[4200];
-    for (int d = -1; fc_dirs[d < 0 ? 0 : d]; d++) {
-        if (d < 0 && !(conda && conda[0])) continue;
+    char conda_lib[4096] = "", path[8200];
+    if (conda && conda[0]) snprintf(conda_lib, sizeof conda_lib, "%s/lib", conda);
+    for (int d = conda_lib[0] ? -1 : 0; d < 0 || fc_dirs[d]; d++) {
         for (const char *const *n = fc_names; *n; n++) {
-            if (d < 0) snprintf(path, sizeof path, "%s/lib/%s", conda, *n);
-            else snprintf(path, sizeof path, "%s/%s", fc_dirs[d], *n);
+            snprintf(path, sizeof path, "%s/%s", d < 0 ? conda_lib : fc_dirs[d], *n);
             if (access(path, F_OK) == 0 && fc_try(path, 1, tried, sizeof tried)) return 1;
         }
     }
     fc_append(tried, sizeof tried, "the names");
     for (const char *const *n = fc_names; *n; n++) fc_append(tried, sizeof tried, " %s", *n);
     fc_append(tried, sizeof tried, " through the dynamic linker's search path (LD_LIBRARY_PATH, /etc/ld.so.cache, "
-                                   "/lib, /usr/lib), in %s%s", conda && conda[0] ? conda : "",
-              conda && conda[0] ? "/lib, " : "");
+                                   "/lib, /usr/lib), in %s%s", conda_lib, conda_lib[0] ? ", " : "");
     for (int d = 0; fc_dirs[d]; d++) fc_append(tried, sizeof tried, "%s%s", fc_dirs[d], fc_dirs[d + 1] ? ", " : "");
     fc_append(tried, sizeof tried, ": not found");
     snprintf(error, size,
