@@ -12,7 +12,7 @@ from conftest import resolved_scenario, scenario
 from orchestrator.registry import MODELS
 from orchestrator.cosim.instance import FmuInstance
 
-UNITLESS = {"sigma1", "sigma2", "observer_method"}
+from test_fmu_standards import UNITLESS  # noqa: E402 - one list of the String and unitless variables
 
 
 def fmu3(root, model):
