@@ -18,6 +18,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from conftest import resolved_scenario, scenario
 from fmus.controller import sat_pbc
+from fmus.plant import flexjoint
 from fmus.sensor import encoder
 from orchestrator.cosim import results
 from orchestrator.cosim.instance import FmuInstance
@@ -99,7 +100,8 @@ def test_an_ideal_encoder_between_plant_and_controller_changes_nothing_bit_for_b
         two["controller"]["timing"] = three["controller"]["timing"] = timing
     a, b = cosim(two), cosim(three)
     assert not a.diverged and not b.diverged
-    assert list(b.table.columns) == list(a.table.columns[:13]) + MEASURED + list(a.table.columns[13:])
+    plant = 1 + len(flexjoint.OUTPUTS)  # time and the plant's outputs, then the encoder's (scenario order)
+    assert list(b.table.columns) == list(a.table.columns[:plant]) + MEASURED + list(a.table.columns[plant:])
     for column in a.table.columns:  # every plant and controller column, and time
         assert np.array_equal(a.table[column].to_numpy(), b.table[column].to_numpy()), column
     assert a.info["timing"] == b.info["timing"]
