@@ -7,7 +7,7 @@ The Python API (see :mod:`orchestrator.api`)::
     results = fc.run(scenario)                 # results.table: a DataFrame, units in .attrs["units"]
     fc.analyze(scenario)["max_stable_step"]    # [s]
 """
-from .api import analyze, load, override, run, sweep
+from .api import analyze, load, montecarlo, override, run, sweep
 
 __version__ = "0.1.0"
-__all__ = ["load", "override", "run", "sweep", "analyze", "__version__"]
+__all__ = ["load", "override", "run", "sweep", "montecarlo", "analyze", "__version__"]

@@ -1,4 +1,4 @@
-"""The Python API for notebooks and scripts: load a scenario, override keys, run, sweep, analyze.
+"""The Python API for notebooks and scripts: load a scenario, override keys, run, sweep, Monte Carlo, analyze.
 
 Each function takes a validated :class:`~orchestrator.cosim.scenario.Scenario`
 and resolves its parameters once (:func:`orchestrator.cosim.resolve.resolve`),
@@ -110,7 +110,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     return res
 
 
-def sweep(scenario, out, fmu_dir=None, jobs=1):
+def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
     """Run every point of a scenario's ``[sweep]``, resuming finished runs.
 
     Parameters
@@ -121,8 +121,13 @@ def sweep(scenario, out, fmu_dir=None, jobs=1):
         Folder for one CSV and JSON per run, ``summary.csv`` and the figure.
     fmu_dir : path-like, optional
         Where flexcosim's own FMUs are built; default :data:`DEFAULT_FMUS`.
-    jobs : int
-        Parallel worker processes.
+    jobs : int, optional
+        Parallel worker processes: local ones (None: 1), or those of ``cluster="local"`` (None:
+        one per core); not with ``scheduler``.
+    cluster : str, optional
+        ``"local"``: run on a Dask ``LocalCluster`` started for the sweep.
+    scheduler : str, optional
+        Run on the Dask cluster whose scheduler is at this address, e.g. ``"tcp://10.0.0.5:8786"``.
 
     Returns
     -------
@@ -132,11 +137,53 @@ def sweep(scenario, out, fmu_dir=None, jobs=1):
     Raises
     ------
     FlexcosimError
-        A bad value in any run (named), an FMU or output-folder problem.
+        A bad value in any run (named), an FMU, output-folder or cluster problem.
     """
     from .experiments import sweeps
 
-    return sweeps.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, jobs, log=lambda line: None)
+    return sweeps.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, _jobs(jobs, cluster, scheduler),
+                        log=lambda line: None, cluster=cluster, scheduler=scheduler)
+
+
+def _jobs(jobs, cluster, scheduler):
+    return 1 if jobs is None and cluster is None and scheduler is None else jobs
+
+
+def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, cluster=None, scheduler=None,
+               tables=False):
+    """Sample a scenario's ``[montecarlo]`` distributions and run every sample, resuming finished ones.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario with a ``[montecarlo]`` table.
+    out : path-like
+        Folder for each sample's JSON, ``montecarlo.csv``, ``montecarlo.json`` and the figures.
+    samples, seed : int, optional
+        N and the seed; default those of the ``[montecarlo]`` table. Sample i is the same
+        whatever N and ``jobs``.
+    fmu_dir : path-like, optional
+        Where flexcosim's own FMUs are built; default :data:`DEFAULT_FMUS`.
+    jobs, cluster, scheduler
+        Where the runs execute, as for :func:`sweep`.
+    tables : bool
+        Keep each sample's table (``<run>.csv``) as well as its metrics.
+
+    Returns
+    -------
+    Study
+        ``table`` (a DataFrame, as ``montecarlo.csv``) and ``statistics`` (as ``montecarlo.json``).
+
+    Raises
+    ------
+    FlexcosimError
+        Bad input (a ``[montecarlo]`` key, N, the seed), an FMU, output-folder or cluster problem.
+    """
+    from .experiments import montecarlo as studies
+
+    return studies.montecarlo(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, samples, seed,
+                              jobs=_jobs(jobs, cluster, scheduler), cluster=cluster, scheduler=scheduler, tables=tables,
+                              log=lambda line: None)
 
 
 def analyze(scenario, scan=True):

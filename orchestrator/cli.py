@@ -44,6 +44,9 @@ def _run(args):
         keys = ", ".join(k for k, _ in resolved.scenario.sweep)
         print(f"flexcosim run: note: {args.scenario} has a [sweep] table ({keys}); this runs its base scenario "
               f"only (flexcosim sweep runs the sweep)", file=sys.stderr)
+    if resolved.scenario.montecarlo:
+        print(f"flexcosim run: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
+              f"(flexcosim montecarlo samples it)", file=sys.stderr)
     res, m = run(resolved, args.out, args.fmus)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
           f"{Path(args.out) / (res.name + '.csv')}")
@@ -52,11 +55,29 @@ def _run(args):
     return 1 if res.diverged else 0
 
 
+def _where(args):
+    """The keyword arguments that say where runs execute: --jobs, --cluster, --scheduler."""
+    return dict(jobs=args.jobs, cluster=args.cluster, scheduler=args.scheduler)
+
+
 def _sweep(args):
     from .experiments.sweeps import sweep
 
-    summary = sweep(_resolved(args).scenario, args.out, args.fmus, args.jobs, replace=args.replace)
+    scenario = _resolved(args).scenario
+    if scenario.montecarlo:
+        print(f"flexcosim sweep: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
+              f"(flexcosim montecarlo samples it)", file=sys.stderr)
+    summary = sweep(scenario, args.out, args.fmus, replace=args.replace, **_where(args))
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
+
+
+def _montecarlo(args):
+    from .experiments.montecarlo import montecarlo
+
+    study = montecarlo(_resolved(args).scenario, args.out, args.fmus, samples=args.samples, seed=args.seed,
+                       replace=args.replace, tables=args.tables, **_where(args))
+    print(f"montecarlo: {Path(args.out) / 'montecarlo.csv'} ({study.describe()}); "
+          f"statistics: {Path(args.out) / 'montecarlo.json'}")
 
 
 def _analyze(args):
@@ -104,6 +125,19 @@ def _paper(args):
     print(f"report: {report}")
 
 
+def _where_arguments(p):
+    p.add_argument("--jobs", type=int, default=None,
+                   help="parallel runs: local worker processes (default: 2), or the workers of --cluster local "
+                        "(default: one per core)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--cluster", choices=("local",), default=None,
+                       help="run on a Dask LocalCluster started on this machine (processes of one thread)")
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run on the Dask cluster of the scheduler at ADDRESS, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--replace", action="store_true",
+                   help="replace the runs of another sweep or study in --out instead of refusing")
+
+
 def make_parser():
     parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
                                      "and its saturated PBCs as FMI 2.0 FMUs.")
@@ -134,9 +168,14 @@ def make_parser():
     command("run", _run, "run one scenario: CSV, figures, metrics", scenario=True, out="out")
     p = command("sweep", _sweep, "run a scenario's [sweep]: one CSV per run, summary.csv, figures",
                 scenario=True, out="out")
-    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2)")
-    p.add_argument("--replace", action="store_true",
-                   help="replace the runs of another sweep in --out instead of refusing")
+    _where_arguments(p)
+    p = command("montecarlo", _montecarlo, "sample a scenario's [montecarlo] distributions: montecarlo.csv, "
+                "statistics, figures", scenario=True, out="out")
+    p.add_argument("--samples", type=int, default=None, metavar="N",
+                   help="number of samples (default: samples in [montecarlo])")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: seed in [montecarlo])")
+    p.add_argument("--tables", action="store_true", help="keep each sample's table (<run>.csv), not only its metrics")
+    _where_arguments(p)
     p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
     p.add_argument("--json", action="store_true", help="print JSON")
     p = command("export", _export, "export the system as an OSP folder (libcosim) or an SSP 1.0 archive",

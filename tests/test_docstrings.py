@@ -21,6 +21,9 @@ API_MODULES = [
     "orchestrator.analysis.reference",
     "orchestrator.experiments.runs", "orchestrator.experiments.sweeps", "orchestrator.experiments.metrics",
     "orchestrator.experiments.study", "orchestrator.experiments.paper",
+    "orchestrator.experiments.runspecs", "orchestrator.experiments.executors", "orchestrator.experiments.worker",
+    "orchestrator.experiments.sampling", "orchestrator.experiments.montecarlo",
+    "orchestrator.experiments.montecarlo_stats",
     "orchestrator.interop.export", "orchestrator.interop.crosscheck", "orchestrator.interop.osp_run",
     "fmus.sensor.encoder",
 ]

@@ -22,7 +22,7 @@ from ..errors import FlexcosimError
 
 @dataclasses.dataclass
 class Results:
-    """The table of one run and how the run ended."""
+    """The table of one run and how the run ended (``table`` is None where only the metrics are kept)."""
 
     name: str
     table: pd.DataFrame
@@ -39,7 +39,8 @@ class Results:
     def meta(self):
         """Everything but the table, as JSON-ready values."""
         return dict(name=self.name, status=self.status, diverged=self.diverged, diverged_at=self.diverged_at,
-                    reason=self.reason, wall_time=self.wall_time, rows=len(self.table), **self.info)
+                    reason=self.reason, wall_time=self.wall_time,
+                    rows=None if self.table is None else len(self.table), **self.info)
 
 
 def ensure_folder(folder):

@@ -47,6 +47,17 @@ Schema (every key is checked; unknown keys are errors)::
     "controller.step" = [0.001, 0.01]
     "controller.parameters.observer_method" = ["euler", "rk4"]
 
+    [montecarlo]                   # optional (not with [sweep]): distributions of numeric dotted keys
+    sampling = "lhs"               # "random" (default), "sobol" or "lhs" (scipy.stats.qmc)
+    seed = 1                       # optional: the default of --seed (integer >= 0)
+    samples = 100                  # optional: the default of --samples (integer >= 1)
+    block = 64                     # lhs only: samples per Latin hypercube (default 64)
+    "plant.parameters.D_m1" = { normal = [8.435, 0.84] }        # mean, standard deviation
+    "plant.parameters.k_s1" = { uniform = [8.0, 10.0] }         # lower, upper
+    "plant.parameters.I_m1" = { lognormal = [-1.53, 0.1] }      # mu, sigma of ln(value)
+    "plant.parameters.D_l1" = { truncnormal = [0.038, 0.0038] } # mean, std; truncated at 0, keeping
+                                   # the mean's sign, or at lower = ..., upper = ... when given
+
 Errors are collected, not raised one by one: :class:`ScenarioError` lists
 every problem, each naming the file and the key.
 """
@@ -73,7 +84,7 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 MAX_RESULT_BYTES = 4 * 2**30
 _MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
 _TOP = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "master",
-        "connections", "record", "sweep")
+        "connections", "record", "sweep", "montecarlo")
 _BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
 
 
@@ -111,6 +122,7 @@ class Scenario:
     connections: tuple = ()
     record: tuple | None = None  # ((component, variable or None), ...); None: every output
     sweep: tuple = ()  # ((dotted key, (values...)), ...)
+    montecarlo: schema.MonteCarlo | None = None  # the [montecarlo] table, if any
     source: str = "<scenario>"
     raw: Any = dataclasses.field(default=None, repr=False, compare=False)
 
@@ -240,13 +252,18 @@ def validate(raw, source="<scenario>"):
     connections = schema.connections(check, raw.get("connections", []), names)
     record = schema.record(check, raw["record"], names) if "record" in raw else None
     sweep = _sweep(check, raw.get("sweep", {}))
+    montecarlo = schema.montecarlo(check, raw["montecarlo"], raw) if "montecarlo" in raw else None
+    if "montecarlo" in raw and "sweep" in raw:
+        check.problem("montecarlo", "a scenario has [sweep] or [montecarlo], not both: sample each point of the "
+                                    "sweep as its own scenario (flexcosim montecarlo --set KEY=VALUE)")
     if check.problems:
         raise ScenarioError(check.problems)
     return Scenario(name=name, stop_time=stop_time, start_time=start_time, components=tuple(components),
                     algorithm=algorithm, delay_steps=delay, divergence_limit=limit, state_limit=state_limit,
                     max_result_bytes=max_bytes,
                     output_interval=output_interval, description=raw.get("description", ""), fmi_version=fmi_version,
-                    connections=connections, record=record, sweep=sweep, source=str(source), raw=raw)
+                    connections=connections, record=record, sweep=sweep, montecarlo=montecarlo, source=str(source),
+                    raw=raw)
 
 
 def _components(check, raw):
@@ -329,6 +346,9 @@ def parse_assignment(text):
 def apply(raw, key, value, source="<scenario>"):
     """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed).
 
+    Under ``sweep`` and ``montecarlo`` the rest of the key is one key of that table, itself
+    dotted: ``montecarlo.plant.parameters.D_m1`` sets ``"plant.parameters.D_m1"`` of ``[montecarlo]``.
+
     ``source`` names the scenario (file, sweep run) in the error for a key whose parent is not a table.
 
     Parameters
@@ -355,6 +375,8 @@ def apply(raw, key, value, source="<scenario>"):
     raw = copy.deepcopy(raw)
     node = raw
     parts = key.split(".")
+    if parts[0] in ("sweep", "montecarlo") and len(parts) > 2:  # their keys are dotted keys themselves
+        parts = [parts[0], ".".join(parts[1:])]
     for i, part in enumerate(parts[:-1]):
         child = node.setdefault(part, {})
         if not isinstance(child, dict):
@@ -407,6 +429,11 @@ def load(path, overrides=()):
     if swept:  # the sweep would set them again in every run: the override would do nothing
         raise ScenarioError([f"{path}: --set {key}: this key is swept ([sweep] sets it in every run); change "
                              f"its values in the scenario's [sweep] table instead" for key in swept])
+    sampled = [key for key in keys if scenario.montecarlo and key in scenario.montecarlo.keys]
+    if sampled:
+        raise ScenarioError([f"{path}: --set {key}: this key is sampled ([montecarlo] sets it in every sample); "
+                             f"change its distribution in the scenario's [montecarlo] table instead"
+                             for key in sampled])
     return scenario
 
 

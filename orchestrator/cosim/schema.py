@@ -226,3 +226,172 @@ def record(check, data, components):
         if end is not None:
             out.append(end)
     return tuple(out)
+
+
+#: Distribution name -> the names of its two parameters (all through scipy.stats; README, "Monte Carlo").
+DISTRIBUTIONS = {"normal": ("mean", "std"), "uniform": ("lower", "upper"), "lognormal": ("mu", "sigma"),
+                 "truncnormal": ("mean", "std")}
+SAMPLING = ("random", "sobol", "lhs")
+_MC_SETTINGS = ("sampling", "seed", "samples", "block")
+
+
+@dataclasses.dataclass(frozen=True)
+class Distribution:
+    """The distribution of one sampled key.
+
+    Attributes
+    ----------
+    kind : str
+        ``normal`` (mean, std), ``uniform`` (lower, upper), ``lognormal`` (mu, sigma: those of
+        the value's natural log) or ``truncnormal`` (mean, std of the normal before truncation).
+    parameters : tuple of float
+        Its two parameters, in that order.
+    lower, upper : float
+        The truncation bounds of ``truncnormal`` (-inf/inf where open); for the others, -inf and inf.
+    """
+
+    kind: str
+    parameters: tuple
+    lower: float = -math.inf
+    upper: float = math.inf
+
+    def describe(self):
+        """As written in a scenario: ``{kind: [a, b]}`` and any bounds, for JSON."""
+        out = {self.kind: list(self.parameters)}
+        out.update((k, v) for k, v in (("lower", self.lower), ("upper", self.upper)) if math.isfinite(v))
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class MonteCarlo:
+    """A scenario's ``[montecarlo]`` table.
+
+    Attributes
+    ----------
+    distributions : tuple
+        ``((dotted key, Distribution), ...)`` in the order of the file.
+    sampling : str
+        ``random``, ``sobol`` or ``lhs``.
+    seed, samples : int or None
+        Defaults for ``--seed`` and ``--samples``.
+    block : int
+        ``lhs``: the size of each Latin hypercube.
+    """
+
+    distributions: tuple
+    sampling: str = "random"
+    seed: int | None = None
+    samples: int | None = None
+    block: int = 64
+
+    @property
+    def keys(self):
+        """The sampled dotted keys, in order."""
+        return tuple(key for key, _ in self.distributions)
+
+
+def _leaves(data, prefix, out):
+    """Flatten nested tables to dotted keys; a table holding no table (``{ normal = [..] }``) is a leaf."""
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) and value and all(isinstance(v, dict) for v in value.values()):
+            _leaves(value, f"{dotted}.", out)
+        else:
+            out.append((dotted, value))
+
+
+def _distribution(check, key, value):
+    where = f"montecarlo.{key}"
+    example = "a table such as { normal = [mean, std] }"
+    if not isinstance(value, dict):
+        close = difflib.get_close_matches(key, _MC_SETTINGS, n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        check.problem(where, f"unknown setting{hint}; a sampled key takes {example}, got {value!r}")
+        return None
+    kinds = [k for k in value if k in DISTRIBUTIONS]
+    if len(kinds) != 1:
+        check.problem(where, f"must name one distribution of {', '.join(DISTRIBUTIONS)}, e.g. "
+                             f"{{ normal = [mean, std] }}, got {value!r}")
+        return None
+    kind = kinds[0]
+    allowed = (kind, "lower", "upper") if kind == "truncnormal" else (kind,)
+    for extra in set(value) - set(allowed):
+        check.problem(f"{where}.{extra}", f"unknown key for {kind} (allowed: {', '.join(allowed)})")
+    params = value[kind]
+    names = DISTRIBUTIONS[kind]
+    if not (isinstance(params, list) and len(params) == 2 and all(is_number(v) and math.isfinite(v) for v in params)):
+        check.problem(f"{where}.{kind}", f"must be [{', '.join(names)}], two finite numbers, got {params!r}")
+        return None
+    a, b = map(float, params)
+    if kind == "uniform" and not b > a:
+        check.problem(f"{where}.{kind}", f"upper must be > lower, got [{a!r}, {b!r}]")
+        return None
+    if kind != "uniform" and not b > 0:
+        check.problem(f"{where}.{kind}", f"{names[1]} must be > 0, got {b!r}")
+        return None
+    if kind != "truncnormal":
+        return Distribution(kind, (a, b))
+    bounds = [value.get(side) for side in ("lower", "upper")]
+    for side, bound in zip(("lower", "upper"), bounds):
+        if bound is not None and not (is_number(bound) and not math.isnan(bound)):
+            check.problem(f"{where}.{side}", f"must be a number, got {bound!r}")
+            return None
+    if bounds == [None, None]:  # keep the sign of the mean
+        if a == 0:
+            check.problem(f"{where}.truncnormal", "a mean of 0 has no sign to keep: give lower and/or upper")
+            return None
+        bounds = [0.0, None] if a > 0 else [None, 0.0]
+    lower = -math.inf if bounds[0] is None else float(bounds[0])
+    upper = math.inf if bounds[1] is None else float(bounds[1])
+    if not upper > lower:
+        check.problem(where, f"upper must be > lower, got {lower!r} and {upper!r}")
+        return None
+    return Distribution(kind, (a, b), lower, upper)
+
+
+def _existing(raw, key):
+    """The value at a dotted key of a raw scenario, or None if there is none."""
+    node = raw
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def montecarlo(check, data, raw):
+    """Read the ``[montecarlo]`` table into a :class:`MonteCarlo` (problems collected in ``check``)."""
+    if not isinstance(data, dict):
+        check.problem("montecarlo", f"must be a table, got {type(data).__name__}")
+        return None
+    sampling = check.string(data, "sampling", "montecarlo.sampling", default="random")
+    if sampling not in SAMPLING:
+        check.problem("montecarlo.sampling", f"must be one of {', '.join(SAMPLING)}, got {sampling!r}")
+    seed = check.integer(data, "seed", "montecarlo.seed", default=None) if "seed" in data else None
+    samples = check.integer(data, "samples", "montecarlo.samples", default=None) if "samples" in data else None
+    if samples == 0:
+        check.problem("montecarlo.samples", "must be >= 1, got 0")
+    block = check.integer(data, "block", "montecarlo.block", default=64)
+    if block is not None and block < 1:
+        check.problem("montecarlo.block", f"must be >= 1, got {block!r}")
+    leaves = []
+    _leaves({k: v for k, v in data.items() if k not in _MC_SETTINGS}, "", leaves)
+    out = []
+    for key, value in leaves:
+        if key in [k for k, _ in out]:
+            check.problem(f"montecarlo.{key}", "is given twice (once as a quoted dotted key, once as nested tables)")
+            continue
+        if key.split(".")[0] in ("name", "sweep", "montecarlo", "fmi_version"):
+            check.problem(f"montecarlo.{key}", "cannot be sampled")
+            continue
+        current = _existing(raw, key)
+        if current is not None and not (is_number(current) and not isinstance(current, bool)):
+            check.problem(f"montecarlo.{key}", f"samples numbers, but {key} is {current!r} in the scenario")
+            continue
+        distribution = _distribution(check, key, value)
+        if distribution is not None:
+            out.append((key, distribution))
+    if not leaves:
+        check.problem("montecarlo", "samples nothing: give distributions, e.g. "
+                                    "\"plant.parameters.D_m1\" = { normal = [8.435, 0.84] }")
+    return MonteCarlo(tuple(out), sampling, seed, samples, block)

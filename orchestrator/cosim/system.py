@@ -276,7 +276,7 @@ def declared_set_point(controller):
     return [float(controller.variables[n].start) for n in names]
 
 
-def open_system(resolved, fmu_dir="build/fmus"):
+def open_system(resolved, fmu_dir="build/fmus", paths=None):
     """Instantiate, check, connect and initialise the scenario's FMUs.
 
     Parameters
@@ -285,6 +285,9 @@ def open_system(resolved, fmu_dir="build/fmus"):
         The scenario with its parameters resolved (:func:`orchestrator.cosim.resolve.resolve`).
     fmu_dir : path-like
         Where flexcosim's own models are (built there if missing or stale).
+    paths : dict, optional
+        Component name -> the ``.fmu`` file to load, instead of :func:`fmu_files` (a sweep
+        worker's own copies, :mod:`orchestrator.experiments.worker`); ``fmu_dir`` is then unused.
 
     Returns
     -------
@@ -306,7 +309,7 @@ def open_system(resolved, fmu_dir="build/fmus"):
     """
     scenario = resolved.scenario
     remove_dead_unpacked()  # what killed runs could not clean up
-    paths = fmu_files(scenario, fmu_dir)
+    paths = fmu_files(scenario, fmu_dir) if paths is None else paths
     instances = {}
     try:
         for role in scenario.names:

@@ -1,4 +1,4 @@
-"""PNG figures: a run's positions and control signals (as the paper's figures), sweep metrics."""
+"""PNG figures: a run's positions and control signals (as the paper's figures), sweep metrics, Monte Carlo."""
 import matplotlib
 
 matplotlib.use("Agg")
@@ -78,4 +78,54 @@ def sweep_metrics(summary, x, metrics, path, group=None):
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     axes[-1, 0].set_xlabel(x)
+    return _save(fig, path)
+
+
+def _finite(values):
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    return values[np.isfinite(values)]
+
+
+def histograms(table, metrics, path):
+    """A histogram of each metric over the rows of ``table`` (its finite values; the count in the title)."""
+    columns = min(4, len(metrics))
+    rows = -(-len(metrics) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics):
+        values = _finite(table[metric]) if metric in table else []
+        if len(values):
+            ax.hist(values, bins=min(30, max(5, len(values) // 3)), color="C0", alpha=0.8)
+        ax.set_title(f"{metric} (n = {len(values)})", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    return _save(fig, path)
+
+
+def scatter_grid(table, keys, metrics, path):
+    """Each metric (rows) against each sampled key (columns); converging runs blue, the others red."""
+    import numpy as np
+    import pandas as pd
+
+    fig, axes = plt.subplots(len(metrics), len(keys), figsize=(2.0 * len(keys) + 0.6, 1.7 * len(metrics) + 0.4),
+                             squeeze=False, sharex="col", sharey="row")
+    converging = table["converging"] if "converging" in table else pd.Series(False, index=table.index)
+    good = (converging == True).to_numpy()  # noqa: E712 - True, not NaN
+    for i, metric in enumerate(metrics):
+        y = table[metric].to_numpy(dtype=float) if metric in table else np.full(len(table), np.nan)
+        for j, key in enumerate(keys):
+            ax, x = axes[i, j], table[key].to_numpy(dtype=float)
+            ok = np.isfinite(x) & np.isfinite(y)
+            ax.scatter(x[ok & good], y[ok & good], s=6, color="C0", label="converging")
+            ax.scatter(x[ok & ~good], y[ok & ~good], s=6, color="C3", label="not converging")
+            ax.tick_params(labelsize=6)
+            ax.grid(alpha=0.3)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(key.rsplit(".", 1)[-1], fontsize=7)
+            if j == 0:
+                ax.set_ylabel(metric, fontsize=7)
+    axes[0, 0].legend(fontsize=6)
     return _save(fig, path)

@@ -69,19 +69,37 @@ def spec_hash(scenario, fmu_dir, digests=None):
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _postprocess(res, resolved, out_dir, figures):
-    """The metrics (into ``res.info``) and the figures; what failed, by name."""
-    q_ref, failures = res.info["q_ref"], {}
+def measure(res, resolved):
+    """The metrics of a simulated run, into ``res.info["metrics"]``; what failed, by name.
+
+    Parameters
+    ----------
+    res : Results
+        As :func:`simulate` returns it (``info["q_ref"]`` set).
+    resolved : Resolved
+        The run's resolved scenario (its controller model says which states to check).
+
+    Returns
+    -------
+    dict
+        ``{"metrics": "<error type>: <message>"}`` if the metrics failed (they are then ``{}``), else empty.
+    """
     try:
-        res.info["metrics"] = metrics.compute(res, q_ref, resolved.controller_model)
+        res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     except Exception as error:  # noqa: BLE001 - reported by name, with the data kept
-        failures["metrics"] = error
         res.info["metrics"] = {}
+        return {"metrics": f"{type(error).__name__}: {error}"}
+    return {}
+
+
+def _figures(res, resolved, out_dir):
+    """The run's figures; what failed, by name (a figure of columns not recorded is left out, said in the JSON)."""
+    q_ref, failures = res.info["q_ref"], {}
     drawings = {f"{res.name}_positions.png": (plots.POSITIONS, lambda path: plots.positions(res, path, q_ref)),
                 f"{res.name}_control.png": (plots.CONTROL,
                                             lambda path: plots.control(res, path, resolved.saturation_bounds))}
     left_out = {}
-    for file_name, (columns, draw) in drawings.items() if figures else ():
+    for file_name, (columns, draw) in drawings.items():
         missing = [c for c in columns if c not in res.table]
         if missing:  # the scenario records other variables (``record``): said in the JSON, not an error
             left_out[file_name] = f"not recorded: {', '.join(missing)}"
@@ -89,10 +107,81 @@ def _postprocess(res, resolved, out_dir, figures):
         try:
             draw(out_dir / file_name)
         except Exception as error:  # noqa: BLE001 - as above
-            failures[file_name] = error
+            failures[file_name] = f"{type(error).__name__}: {error}"
     if left_out:
         res.info["figures_left_out"] = left_out
     return failures
+
+
+def _failed(name, out_dir, failures):
+    lines = [f"{what}: {why}" for what, why in failures.items()]
+    return PostprocessError("\n  ".join([f"{name}: the results are written to {out_dir}, but these failed:"] + lines))
+
+
+def simulate(resolved, fmu_dir="build/fmus", stop=None, paths=None):
+    """The co-simulation of a resolved scenario, with nothing written.
+
+    Parameters
+    ----------
+    resolved : Resolved
+        The scenario with its parameters resolved.
+    fmu_dir : path-like
+        Where flexcosim's own FMUs are built (built there if missing); unused with ``paths``.
+    stop : StopRequest, optional
+        Looked at between samples (:func:`orchestrator.cosim.interrupts.deferred`).
+    paths : dict, optional
+        Component name -> ``.fmu`` file, instead of those of ``fmu_dir`` and the scenario's paths.
+
+    Returns
+    -------
+    Results
+        With ``info["q_ref"]``, the set point the metrics measure against.
+
+    Raises
+    ------
+    FlexcosimError
+        A scenario or FMU problem.
+    Interrupted
+        ``stop`` was set during the simulation.
+    """
+    with open_system(resolved, fmu_dir, paths) as system:
+        res = master.run(system, resolved.scenario, stop)
+        res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+    return res
+
+
+def save(res, out_dir, key, failures=None, table=True):
+    """Write a run simulated elsewhere (a sweep's worker) as :func:`run` writes its own, atomically.
+
+    Parameters
+    ----------
+    res : Results
+        The run, its metrics in ``info["metrics"]`` (:func:`measure`); ``table`` None when not kept.
+    out_dir : path-like
+        The output folder (it exists).
+    key : str
+        The run's key (:func:`spec_hash`), recorded as ``spec_hash`` in the JSON.
+    failures : dict, optional
+        What failed after the simulation, by name (:func:`measure`); recorded, then raised.
+    table : bool
+        Write ``<name>.csv`` and then ``<name>.json``; False writes the JSON only (status and metrics).
+
+    Raises
+    ------
+    FlexcosimError
+        The folder cannot be written.
+    PostprocessError
+        ``failures`` is not empty (the files are written).
+    """
+    failures = failures or {}
+    res.info["spec_hash"] = key
+    res.info["postprocess_failures"] = sorted(failures)
+    if table:
+        results.write(res, out_dir)
+    else:
+        results.write_meta(res, out_dir)
+    if failures:
+        raise _failed(res.name, out_dir, failures)
 
 
 def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
@@ -136,20 +225,18 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     # the whole run, post-processing included, completes or stops between samples: no half-written set
     with interrupts.deferred() as stop:
         try:
-            with open_system(resolved, fmu_dir) as system:
-                res = master.run(system, scenario, stop)
-                res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+            res = simulate(resolved, fmu_dir, stop)
         except BaseException:
             if created and not any(out_dir.iterdir()):
                 out_dir.rmdir()  # bad input leaves no trace
             raise
         res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
         results.write(res, out_dir)  # the data first
-        failures = _postprocess(res, resolved, out_dir, figures)
+        failures = measure(res, resolved)
+        if figures:
+            failures.update(_figures(res, resolved, out_dir))
         res.info["postprocess_failures"] = sorted(failures)
         results.write_meta(res, out_dir)
     if failures:
-        lines = [f"{what}: {type(error).__name__}: {error}" for what, error in failures.items()]
-        raise PostprocessError("\n  ".join([f"{res.name}: the results are written to {out_dir}, "
-                                            f"but these failed:"] + lines))
+        raise _failed(res.name, out_dir, failures)
     return res, res.info["metrics"]

@@ -3,60 +3,28 @@
 :func:`plan` is pure: it checks every run and lists what is left to do.
 :func:`execute` sends the pending runs to any :class:`concurrent.futures.Executor`
 (threads, spawned processes, a Dask client's ``get_executor()``); each worker
-gets plain values and writes only its own run's files. :func:`summarize`
-writes ``summary.csv`` and the sweep figure, on the client. :func:`sweep`
-chains the three with a local process pool and a progress bar.
+gets plain values (and the bytes of any foreign FMU), writes nothing, and
+returns the run's data (:mod:`orchestrator.experiments.worker`); the client
+writes each run's CSV and JSON as its result arrives. :func:`summarize`
+writes ``summary.csv`` and the sweep figure. :func:`sweep` chains the three
+on a backend of :mod:`orchestrator.experiments.executors` (local processes
+by default, or a Dask cluster) with a progress bar.
 """
-import concurrent.futures
-import ctypes
+import contextlib
 import dataclasses
 import hashlib
 import json
-import multiprocessing
-import signal
-import sys
 from pathlib import Path
 
 import pandas as pd
 
-from . import metrics, plots
-from .runs import fmu_digests, run, spec_hash
+from . import plots
+from .runspecs import Planner, RunSpec, backend_for, execute, prepare, run_all  # noqa: F401 - RunSpec, execute: API
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, ensure_folder, read, remove_leftovers
+from ..cosim.results import _atomic_write, ensure_folder
 from ..errors import FlexcosimError
 from ..cosim.scenario import expand, validate
-from ..cosim.system import fmu_files
-
-
-@dataclasses.dataclass(frozen=True)
-class RunSpec:
-    """One run of a sweep, in plain values that a worker anywhere can use.
-
-    Attributes
-    ----------
-    name : str
-        The run's name, ``<sweep name>-<index>``: the stem of its files.
-    values : dict
-        Swept key -> this run's value.
-    raw : dict
-        The run's raw scenario (the sweep applied).
-    source : str
-        Its source for messages, ``<file> [sweep run i]``.
-    out_dir, fmu_dir : str
-        Absolute paths of the output folder and of the FMU folder.
-    key : str
-        :func:`orchestrator.experiments.runs.spec_hash` of the run.
-    """
-
-    name: str
-    values: dict
-    raw: dict
-    source: str
-    out_dir: str
-    fmu_dir: str
-    key: str
-
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
@@ -107,101 +75,16 @@ def plan(scenario, out_dir, fmu_dir="build/fmus"):
     BuildError
         The FMU sources are incomplete or the FMI runtime is missing.
     """
-    out_dir, fmu_dir = Path(out_dir).absolute(), Path(fmu_dir).absolute()
     points = [(values, resolve(point)) for values, point in expand(scenario)]  # every run checked first
-    specs, finished, digests = [], {}, {}
+    planner = Planner(out_dir, fmu_dir)
+    specs, finished = [], {}
     for values, resolved in points:
-        point = resolved.scenario
-        fmus = tuple(point.fmu_path(name, fmu_dir) for name in point.names)
-        if fmus not in digests:  # hashing the sources takes ~10 ms: once per set of FMUs
-            digests[fmus] = fmu_digests(point, fmu_dir)
-        spec = RunSpec(point.name, values, point.raw, point.source, str(out_dir), str(fmu_dir),
-                       spec_hash(point, fmu_dir, digests[fmus]))
+        spec = planner.spec(resolved, values)
         specs.append(spec)
-        done = _finished(resolved, out_dir, spec.key)
+        done = planner.finished(resolved, spec)
         if done:
             finished[spec.name] = done
-    return Plan(str(out_dir), tuple(specs), finished)
-
-
-def _finished(resolved, out_dir, key):
-    """``(status, metrics)`` of the run's files if they carry ``key``, metrics recomputed; else None."""
-    meta = Path(out_dir) / f"{resolved.scenario.name}.json"
-    try:
-        if json.loads(meta.read_text()).get("spec_hash") != key:
-            return None
-        res = read(meta.with_suffix(".csv"), verify=True)  # a CSV cut short or replaced is not finished
-        return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller_model)
-    except (OSError, ValueError, KeyError, AttributeError, TypeError):  # anything else than our own files
-        return None
-
-
-def _worker(raw, source, out_dir, fmu_dir):
-    """One run, no figures: ``(name, status, metrics)``. Plain arguments, so any executor can ship it."""
-    scenario = validate(raw, source)
-    res, m = run(resolve(scenario), out_dir, fmu_dir, figures=False)
-    return scenario.name, res.status, m
-
-
-def _worker_init():
-    """Worker processes leave Ctrl-C to the sweep, and die with it even when it is killed."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
-    if sys.platform.startswith("linux"):
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-
-
-def execute(specs, executor, progress=None, stop=None, abort=None):
-    """Run specs on an executor and collect their results as they complete.
-
-    Each worker writes its own run's CSV and JSON into ``spec.out_dir``; it
-    builds FMUs that are missing, so build them first (:func:`sweep` does).
-
-    Parameters
-    ----------
-    specs : iterable of RunSpec
-        Usually :attr:`Plan.pending`.
-    executor : concurrent.futures.Executor
-        Any executor: threads, processes (spawn context), a Dask client's ``get_executor()``.
-        It is not shut down.
-    progress : callable, optional
-        Called with each result as it arrives.
-    stop : StopRequest, optional
-        Looked at every 0.1 s (:func:`orchestrator.cosim.interrupts.deferred`).
-    abort : callable, optional
-        Called first when the runs end early (an error or a stop signal), e.g. to kill the workers.
-
-    Returns
-    -------
-    list of tuple
-        ``(name, status, metrics)`` per run, in the order the runs finished.
-
-    Raises
-    ------
-    Exception
-        The first error a worker raised; the runs not yet started are cancelled.
-    Interrupted
-        A stop signal arrived; the runs not yet started are cancelled.
-    """
-    futures = [executor.submit(_worker, s.raw, s.source, s.out_dir, s.fmu_dir) for s in specs]
-    done, waiting = [], set(futures)
-    try:
-        while waiting:
-            finished, waiting = concurrent.futures.wait(waiting, timeout=0.1,
-                                                        return_when=concurrent.futures.FIRST_COMPLETED)
-            for future in finished:
-                done.append(future.result())
-                if progress:
-                    progress(done[-1])
-            if stop:
-                stop.raise_if_set()
-    except BaseException:
-        if abort:
-            abort()
-        for future in futures:  # start no further runs
-            future.cancel()
-        raise
-    return done
+    return Plan(str(planner.out_dir), tuple(specs), finished)
 
 
 def summarize(scenario, plan_result, results):
@@ -264,7 +147,12 @@ def _is_run(meta):
     return isinstance(data, dict) and "spec_hash" in data
 
 
-def claim_folder(scenario, out_dir, replace=False, log=print):
+#: Files of a whole sweep or Monte Carlo study (besides its runs'), removed with its runs by ``replace``.
+FOLDER_FILES = ("summary.csv", "montecarlo.csv", "montecarlo.json")
+FOLDER_FIGURES = ("metrics", "histograms", "scatter")  # <name>_<figure>.png
+
+
+def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
     """Make ``out_dir`` the folder of this sweep: check what it was made from, and record it.
 
     ``sweep.json`` records the raw scenario (``--set`` values included) that
@@ -282,6 +170,8 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
         Remove the files of another sweep found there (its runs, summary and figure) instead of refusing.
     log : callable
         Told when files are replaced.
+    raw : dict, optional
+        What identifies the folder's runs, if not ``scenario.raw`` (a Monte Carlo study: its seed).
 
     Returns
     -------
@@ -295,7 +185,8 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     """
     out_dir = ensure_folder(out_dir)
     manifest = Path(out_dir) / MANIFEST
-    identity = hashlib.sha256(json.dumps(scenario.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    raw = scenario.raw if raw is None else raw
+    identity = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
     try:
         old = json.loads(manifest.read_text())
         if not (isinstance(old, dict) and isinstance(old.get("name"), str)):
@@ -305,7 +196,7 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
     except (OSError, ValueError):
         old = {"name": "", "identity": "unreadable"}
     if old is not None and old.get("identity") != identity:
-        why = (f"they differ in {', '.join(_differences(old['raw'], scenario.raw))}"
+        why = (f"they differ in {', '.join(_differences(old['raw'], raw))}"
                if isinstance(old.get("raw"), dict) else "its sweep.json cannot be read")
         if not replace:
             other = f"sweep {old['name']!r}" if old["name"] else "another sweep"
@@ -315,7 +206,8 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
         name = old.get("name", "")
         # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json;
         # without a readable name, the runs are those whose JSON flexcosim wrote (it has a spec_hash)
-        stale = [p for p in Path(out_dir).iterdir() if p.name in ("summary.csv", f"{name}_metrics.png")
+        folder_files = FOLDER_FILES + tuple(f"{name}_{figure}.png" for figure in FOLDER_FIGURES)
+        stale = [p for p in Path(out_dir).iterdir() if p.name in folder_files
                  or (p.suffix in (".csv", ".json", ".png")
                      and ((name and (p.stem == name or p.stem.startswith(f"{name}-")))
                           or (not name and _is_run(p.with_suffix(".json")))))]
@@ -323,12 +215,13 @@ def claim_folder(scenario, out_dir, replace=False, log=print):
             path.unlink()
         log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
     if old is None or old.get("identity") != identity:
-        record = dict(name=scenario.name, identity=identity, source=scenario.source, raw=scenario.raw)
+        record = dict(name=scenario.name, identity=identity, source=scenario.source, raw=raw)
         _atomic_write(manifest, lambda h: json.dump(record, h, indent=2, default=str))
     return old is not None and old.get("identity") != identity
 
 
-def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=None, replace=False):
+def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executor=None, replace=False,
+          cluster=None, scheduler=None):
     """Run every point of a scenario's sweep, skipping finished ones; write ``summary.csv``.
 
     Parameters
@@ -339,14 +232,18 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
         Folder for every run's CSV and JSON, ``summary.csv`` and ``<name>_metrics.png``.
     fmu_dir : path-like
         Where flexcosim's own FMUs are built (built here if missing or stale).
-    jobs : int
-        Worker processes of the default executor.
+    jobs : int, optional
+        Worker processes: local ones (default 2), or those of ``cluster="local"`` (default: one per core).
     log : callable
-        Called with one line: how many runs, how many finished, how many to run.
+        Called with one line: how many runs, how many finished, how many to run, and where.
     executor : concurrent.futures.Executor, optional
         Run on this executor (not shut down) instead of a spawned process pool of ``jobs`` workers.
     replace : bool
         Replace the runs of another sweep found in ``out_dir`` (see :func:`claim_folder`).
+    cluster : str, optional
+        ``"local"``: run on a Dask ``LocalCluster`` started for this sweep.
+    scheduler : str, optional
+        Run on the Dask cluster of the scheduler at this address.
 
     Returns
     -------
@@ -356,41 +253,25 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=1, log=print, executor=N
     Raises
     ------
     FlexcosimError
-        A scenario, FMU or output-folder problem, before any run starts; or a run's error.
+        A scenario, FMU, output-folder or cluster problem, before any run starts; or a run's error.
     """
-    from tqdm import tqdm
-
     planned = plan(scenario, out_dir, fmu_dir)  # pure: a bad value fails here, before anything is written
-    if claim_folder(scenario, out_dir, replace, log):
-        planned = plan(scenario, out_dir, fmu_dir)  # the other sweep's runs are gone
-    remove_leftovers(out_dir)
-    points = [validate(s.raw, s.source) for s in planned.specs]
-    for point in {(p.plant.fmu, p.controller.fmu, p.fmi_version): p for p in points}.values():
-        fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start
-    pending = planned.pending
-    log(f"{scenario.name}: {len(planned.specs)} runs, {len(planned.finished)} already finished, "
-        f"{len(pending)} to run")
-    done = []
-    if pending:
-        pool = executor or concurrent.futures.ProcessPoolExecutor(
-            max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
-        abort = None if executor else lambda: _kill(pool)  # our own workers stop now, not after their runs
-        with interrupts.deferred() as stop, tqdm(total=len(pending), desc=scenario.name, unit="run") as bar:
-            done = execute(pending, pool, lambda _: bar.update(), stop, abort)
-        if executor is None:  # a caller's executor stays open
-            pool.shutdown()
+    where = (jobs, cluster, scheduler, executor)
+    with interrupts.deferred() as stop, contextlib.ExitStack() as stack:
+        backend = stack.enter_context(backend_for(planned.pending, planned.specs, *where))
+        stop.raise_if_set()
+        if claim_folder(scenario, out_dir, replace, log):
+            planned = plan(scenario, out_dir, fmu_dir)  # the other sweep's runs are gone
+            if planned.pending and backend.executor is None:
+                backend = stack.enter_context(backend_for(planned.pending, planned.specs, *where))
+        prepare(out_dir, [validate(s.raw, s.source) for s in planned.specs], fmu_dir)
+        pending = planned.pending
+        if pending and (cluster or scheduler):
+            log(f"{scenario.name}: running on {backend.label}")
+        log(f"{scenario.name}: {len(planned.specs)} runs, {len(planned.finished)} already finished, "
+            f"{len(pending)} to run")
+        done = run_all(pending, backend, scenario.name, stop)
     return summarize(scenario, planned, done)
-
-
-def _kill(pool):
-    """Kill a process pool's workers at once; a killed run leaves no JSON, so it is never taken as finished.
-
-    The pool then fails its pending futures itself; waiting for that before they
-    are cancelled avoids Python 3.11's InvalidStateError on cancelled futures.
-    """
-    for process in list((pool._processes or {}).values()):  # the executor has no public handle on them
-        process.kill()
-    pool.shutdown(wait=True)
 
 
 def _sweep_figures(scenario, summary, out_dir):

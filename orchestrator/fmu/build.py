@@ -280,7 +280,7 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi):
     return target
 
 
-def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
+def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2, models=None):
     """Build every FMU of the registry (:data:`orchestrator.registry.MODELS`) into ``out_dir`` where its sources changed.
 
     Parameters
@@ -296,6 +296,8 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
         Called with one line of progress per FMU.
     fmi : int
         FMI version: 2 (pythonfmu) or 3 (pythonfmu3); default folder ``build/fmus`` or ``build/fmus/fmi3``.
+    models : iterable of str, optional
+        Build only these models of the registry (default: all).
 
     Returns
     -------
@@ -317,7 +319,10 @@ def build_all(out_dir=None, source_dir=None, force=False, log=None, fmi=2):
     except OSError as error:
         raise BuildError(f"cannot create the output folder {out_dir}: {error.strerror}") from None
     paths = {}
+    wanted = None if models is None else set(models)
     for model, entry in MODELS.items():
+        if wanted is not None and model not in wanted:
+            continue
         files, key = _bundle(source_dir, model, fmi)
         target = out_dir / f"{model}.fmu"
         if not force and built_digest(target) == key:
