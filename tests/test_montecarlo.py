@@ -183,6 +183,27 @@ def test_a_rerun_redoes_only_the_missing_samples_and_n_can_grow(tmp_path, fmu_di
         mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=5, seed=5, executor=THREADS, log=log.append)
 
 
+def test_a_failed_run_is_counted_apart_and_run_again(tmp_path, fmu_dir, monkeypatch):
+    from orchestrator.experiments import metrics
+
+    def broken(*args, **kwargs):
+        raise KeyError("plant.q_l1")
+
+    table, out = {"plant.parameters.D_m1": {"truncnormal": [8.435, 0.8435]}}, tmp_path / "out"
+    with monkeypatch.context() as patch:
+        patch.setattr(metrics, "compute", broken)  # the runs go on a thread of this process: they see it
+        failed = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS,
+                               log=lambda line: None)
+    assert failed.statistics["counts"] == dict(completed=0, diverged=0, failed=2, rejected=0)
+    assert (failed.table["status"] == "failed: metrics: KeyError: 'plant.q_l1'").all()
+    assert failed.statistics["converging"] == dict(probability=None, converging=0, of=0)
+    assert not list(out.glob("t-*.json"))  # nothing kept: the next run tries them again
+    log = []
+    again = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS, log=log.append)
+    assert log[-1].endswith("0 already finished, 0 rejected, 2 to run")
+    assert again.statistics["counts"]["completed"] == 2
+
+
 def start(*args):
     return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=ROOT)
