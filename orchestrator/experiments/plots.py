@@ -91,7 +91,6 @@ def sweep_metrics(summary, x, metrics, path, group=None):
     return _save(fig, path)
 
 
-<<<<<<< HEAD
 def hardware_study(summary, path):
     """Chatter and final link error against the controller step, per controller (colour) and resolution (style)."""
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True)
@@ -110,7 +109,9 @@ def hardware_study(summary, path):
     axes[0].legend(fontsize=6, ncol=2)
     for ax in axes:
         ax.grid(alpha=0.3)
-=======
+    return _save(fig, path)
+
+
 def _finite(values):
     import numpy as np
 
@@ -158,5 +159,4 @@ def scatter_grid(table, keys, metrics, path):
             if j == 0:
                 ax.set_ylabel(metric, fontsize=7)
     axes[0, 0].legend(fontsize=6)
->>>>>>> dask-mc
     return _save(fig, path)

@@ -4,10 +4,9 @@ import json
 from pathlib import Path
 
 from . import metrics, plots
-from ..cosim import interrupts, master, results
+from ..cosim import interrupts, master, provenance, results
 from ..errors import PostprocessError
 from ..fmu.build import built_digest, source_digest
-from ..cosim import provenance
 from ..cosim.system import declared_set_point, open_system
 
 
@@ -136,7 +135,8 @@ def simulate(resolved, fmu_dir="build/fmus", stop=None, paths=None):
     Returns
     -------
     Results
-        With ``info["q_ref"]``, the set point the metrics measure against.
+        With ``info["q_ref"]``, the set point the metrics measure against, and the run's provenance
+        (:func:`orchestrator.cosim.provenance.describe`).
 
     Raises
     ------
@@ -148,6 +148,7 @@ def simulate(resolved, fmu_dir="build/fmus", stop=None, paths=None):
     with open_system(resolved, fmu_dir, paths) as system:
         res = master.run(system, resolved.scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
+        res.info.update(provenance.describe(resolved, system))
     return res
 
 
@@ -226,14 +227,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     # the whole run, post-processing included, completes or stops between samples: no half-written set
     with interrupts.deferred() as stop:
         try:
-<<<<<<< HEAD
-            with open_system(resolved, fmu_dir) as system:
-                res = master.run(system, scenario, stop)
-                res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
-                res.info.update(provenance.describe(resolved, system))
-=======
             res = simulate(resolved, fmu_dir, stop)
->>>>>>> dask-mc
         except BaseException:
             if created and not any(out_dir.iterdir()):
                 out_dir.rmdir()  # bad input leaves no trace

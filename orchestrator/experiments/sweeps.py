@@ -204,19 +204,13 @@ def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
                                  f"({why}); run into a new folder with --out NEW_DIR, "
                                  f"or replace this one with --replace")
         name = old.get("name", "")
-<<<<<<< HEAD
         # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json,
         # .units.json; without a readable name, the runs are those whose JSON flexcosim wrote (a spec_hash)
         def run_of(path):
             return path.name.removesuffix(".units.json") if path.name.endswith(".units.json") else path.stem
 
-        stale = [p for p in Path(out_dir).iterdir() if p.name in ("summary.csv", f"{name}_metrics.png")
-=======
-        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json;
-        # without a readable name, the runs are those whose JSON flexcosim wrote (it has a spec_hash)
         folder_files = FOLDER_FILES + tuple(f"{name}_{figure}.png" for figure in FOLDER_FIGURES)
         stale = [p for p in Path(out_dir).iterdir() if p.name in folder_files
->>>>>>> dask-mc
                  or (p.suffix in (".csv", ".json", ".png")
                      and ((name and (run_of(p) == name or run_of(p).startswith(f"{name}-")))
                           or (not name and _is_run(p.with_name(f"{run_of(p)}.json")))))]
