@@ -118,7 +118,7 @@ def test_ctrl_c_on_a_local_cluster_exits_130_and_a_rerun_resumes_exactly(tmp_pat
     out = tmp_path / "out"
     process = start("sweep", study, "--out", out, "--fmus", fmu_dir, "--cluster", "local", "--jobs", 2)
     deadline = time.monotonic() + 60
-    while not list(out.glob("small-*.json")) and time.monotonic() < deadline:
+    while not list(out.glob("small-[0-9][0-9][0-9].json")) and time.monotonic() < deadline:
         time.sleep(0.05)
     os.killpg(process.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole group, Dask's workers too
     sent = time.monotonic()
@@ -126,7 +126,7 @@ def test_ctrl_c_on_a_local_cluster_exits_130_and_a_rerun_resumes_exactly(tmp_pat
     assert time.monotonic() - sent < 5
     assert process.returncode == 130 and "flexcosim sweep: interrupted" in err and "Traceback" not in err
     assert _group_gone(process.pid, 5), "Dask workers left running"
-    finished = len(list(out.glob("small-*.json")))
+    finished = len(list(out.glob("small-[0-9][0-9][0-9].json")))
     assert 1 <= finished < 4 and not (out / "summary.csv").exists()
     rerun = flexcosim("sweep", study, "--out", out, "--fmus", fmu_dir, "--jobs", 2)  # the local pool resumes it
     assert f"{finished} already finished, {4 - finished} to run" in rerun.stdout, rerun.stderr
@@ -137,7 +137,7 @@ def test_a_killed_sweep_on_a_local_cluster_takes_its_workers_with_it(tmp_path, s
     out = tmp_path / "out"
     process = start("sweep", study, "--out", out, "--fmus", fmu_dir, "--cluster", "local", "--jobs", 2)
     deadline = time.monotonic() + 60
-    while not list(out.glob("small-*.json")) and time.monotonic() < deadline:
+    while not list(out.glob("small-[0-9][0-9][0-9].json")) and time.monotonic() < deadline:
         time.sleep(0.05)
     process.kill()
     process.communicate(timeout=20)

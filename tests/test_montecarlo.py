@@ -216,12 +216,12 @@ def test_the_command_line_runs_interrupts_and_resumes_with_jobs_2(tmp_path, fmu_
             "--fmus", fmu_dir]
     process = start(*args)
     deadline = time.monotonic() + 60
-    while not list(out.glob("mc_c1-*.json")) and time.monotonic() < deadline:
+    while not list(out.glob("mc_c1-[0-9]*[0-9].json")) and time.monotonic() < deadline:
         time.sleep(0.05)
     os.killpg(process.pid, signal.SIGINT)
     _, err = process.communicate(timeout=20)
     assert process.returncode == 130 and "flexcosim montecarlo: interrupted" in err and "Traceback" not in err
-    finished = len(list(out.glob("mc_c1-*.json")))
+    finished = len(list(out.glob("mc_c1-[0-9]*[0-9].json")))
     assert 1 <= finished < 8 and not (out / "montecarlo.csv").exists()
 
     done = subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True, text=True,
