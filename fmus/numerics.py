@@ -26,12 +26,20 @@ def euler_step(f, x, h):
 
 
 def rk4_step(f, x, h):
-    """One classical fourth-order Runge-Kutta step."""
+    """One classical fourth-order Runge-Kutta step.
+
+    The stages are written out; the sums are those of ``_axpy``, term by term in the same order, so
+    the result is the same to the last bit.
+    """
+    n = range(len(x))
+    half = 0.5 * h
     k1 = f(x)
-    k2 = f(_axpy(x, 0.5 * h, (1.0, k1)))
-    k3 = f(_axpy(x, 0.5 * h, (1.0, k2)))
-    k4 = f(_axpy(x, h, (1.0, k3)))
-    return _axpy(x, h / 6.0, (1.0, k1), (2.0, k2), (2.0, k3), (1.0, k4))
+    k2 = f([x[i] + half * k1[i] for i in n])
+    k3 = f([x[i] + half * k2[i] for i in n])
+    k4 = f([x[i] + h * k3[i] for i in n])
+    w1 = h / 6.0
+    w2 = w1 * 2.0
+    return [x[i] + w1 * k1[i] + w2 * k2[i] + w2 * k3[i] + w1 * k4[i] for i in n]
 
 
 def rk4_integrate(f, x, duration, max_step):
@@ -78,18 +86,59 @@ class IntegrationError(ArithmeticError):
     """The adaptive integrator could not meet its tolerance."""
 
 
-def _attempt(f, x, k1, h, rtol, atol):
-    """One DOPRI5 step of length ``h`` from ``x`` (``k1 = f(x)``): ``(x_new, stages, scaled error)``."""
-    ks = [k1]
-    for row in _A[1:]:
-        ks.append(f(_axpy(x, h, *zip(row, ks))))
-    x_new = _axpy(x, h, *zip(_A[6], ks))
-    e = _axpy([0.0] * len(x), h, *zip(_E, ks))
-    err = max(
-        abs(ei) / (atol + rtol * max(abs(xi), abs(yi)))
-        for ei, xi, yi in zip(e, x, x_new)
-    )
-    return x_new, ks, err
+# The same tableau unrolled, for the stage loop of :func:`_attempt`.
+(_, (_A21,), (_A31, _A32), (_A41, _A42, _A43), (_A51, _A52, _A53, _A54), (_A61, _A62, _A63, _A64, _A65),
+ (_B1, _B2, _B3, _B4, _B5, _B6)) = _A
+_E1, _E2, _E3, _E4, _E5, _E6, _E7 = _E
+
+
+def _attempt(f, x, k1, h, rtol, atol, z=None):
+    """One DOPRI5 step of length ``h`` from ``x`` (``k1 = f(x)``): ``(x_new, stages, scaled error)``.
+
+    The tableau is unrolled: each stage's argument is ``x + h sum_j a_ij k_j``, summed term by term
+    in the order of the tableau row (zero entries included), so the arithmetic is that of the
+    generic ``_axpy`` to the last bit. The six stage arguments are written into the scratch list
+    ``z`` (``len(x)`` floats; one is made if none is given), which ``f`` must not keep; ``x_new`` is
+    a new list. ``stages`` is the tuple ``(k1, ..., k7)``, ``k7 = f(x_new)``.
+    """
+    n = range(len(x))
+    if z is None:
+        z = [0.0] * len(x)
+    a = h * _A21
+    for i in n:
+        z[i] = x[i] + a * k1[i]
+    k2 = f(z)
+    a1, a2 = h * _A31, h * _A32
+    for i in n:
+        z[i] = x[i] + a1 * k1[i] + a2 * k2[i]
+    k3 = f(z)
+    a1, a2, a3 = h * _A41, h * _A42, h * _A43
+    for i in n:
+        z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i]
+    k4 = f(z)
+    a1, a2, a3, a4 = h * _A51, h * _A52, h * _A53, h * _A54
+    for i in n:
+        z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i] + a4 * k4[i]
+    k5 = f(z)
+    a1, a2, a3, a4, a5 = h * _A61, h * _A62, h * _A63, h * _A64, h * _A65
+    for i in n:
+        z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i] + a4 * k4[i] + a5 * k5[i]
+    k6 = f(z)
+    b1, b2, b3, b4, b5, b6 = h * _B1, h * _B2, h * _B3, h * _B4, h * _B5, h * _B6
+    x_new = [x[i] + b1 * k1[i] + b2 * k2[i] + b3 * k3[i] + b4 * k4[i] + b5 * k5[i] + b6 * k6[i] for i in n]
+    k7 = f(x_new)
+    # the scaled error max_i |e_i| / (atol + rtol max(|x_i|, |x_new_i|)), as the builtin max takes it
+    e1, e2, e3, e4, e5, e6, e7 = h * _E1, h * _E2, h * _E3, h * _E4, h * _E5, h * _E6, h * _E7
+    err = None
+    for i in n:
+        e = 0.0 + e1 * k1[i] + e2 * k2[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * k7[i]
+        before, after = abs(x[i]), abs(x_new[i])
+        scaled = abs(e) / (atol + rtol * (after if after > before else before))
+        if err is None or scaled > err:
+            err = scaled
+    if err is None:
+        raise ValueError("max() arg is an empty sequence")  # as the generic form for an empty state
+    return x_new, (k1, k2, k3, k4, k5, k6, k7), err
 
 
 def _growth(err):
@@ -103,7 +152,8 @@ def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
     Parameters
     ----------
     f : callable
-        Right-hand side, list of floats to list of floats.
+        Right-hand side, list of floats to list of floats (a new list); it must not keep its
+        argument, a scratch list that the next stage overwrites.
     x : list of float
         State at the start.
     duration : float
@@ -125,10 +175,11 @@ def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
     t = 0.0
     h_prop = min(h_start, max_step)
     k1 = f(x)
+    scratch = [0.0] * len(x)  # the stages' arguments, reused by every attempt
     while duration - t > 1e-15 * max(1.0, duration):
         remaining = duration - t
         h = min(h_prop, remaining)
-        x_new, ks, err = _attempt(f, x, k1, h, rtol, atol)
+        x_new, ks, err = _attempt(f, x, k1, h, rtol, atol, scratch)
         if not math.isfinite(err):
             raise IntegrationError(f"non-finite state at t+{t:.6g} s")
         factor = _growth(err)
@@ -220,7 +271,8 @@ def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switch
     Parameters
     ----------
     f : callable
-        ``f(mode, x)``: the right-hand side in ``mode``, list of floats to list of floats.
+        ``f(mode, x)``: the right-hand side in ``mode``, list of floats to list of floats (a new list);
+        it must not keep ``x``, a scratch list that the next stage overwrites.
     events : callable
         ``events(mode, x)``: the event functions, a sequence of floats; >= 0 at the start.
     switch : callable
@@ -255,10 +307,11 @@ def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switch
     """
     t, h_prop, switches = 0.0, h_start, 0
     k1, g = f(mode, x), events(mode, x)
+    scratch = [0.0] * len(x)  # the stages' arguments, reused by every attempt
     while duration - t > 1e-15 * max(1.0, duration):
         remaining = duration - t
         h = min(h_prop, remaining)
-        x_new, ks, err = _attempt(lambda z: f(mode, z), x, k1, h, tol.rtol, tol.atol)
+        x_new, ks, err = _attempt(lambda z: f(mode, z), x, k1, h, tol.rtol, tol.atol, scratch)
         if not math.isfinite(err):
             raise IntegrationError(f"non-finite state at t+{t:.6g} s")
         factor = _growth(err)
