@@ -52,6 +52,17 @@ def pair(obj, stem):
     return getattr(obj, stem + "1"), getattr(obj, stem + "2")
 
 
+def store_pairs(obj, stems):
+    """Store :func:`pair` of each stem as the attribute ``obj.<stem>``, once (in ``__post_init__``).
+
+    The equations read ``P.<stem>`` on every evaluation of a right-hand side; a frozen dataclass
+    keeps the pairs as plain attributes beside its fields (not fields: they do not enter ``==``,
+    ``repr`` or the FMU's variables).
+    """
+    for stem in stems:
+        object.__setattr__(obj, stem, pair(obj, stem))
+
+
 def require(obj, names, positive=True):
     """Raise ParameterError unless every named field is finite and > 0 (or >= 0)."""
     for name in names:

@@ -57,7 +57,7 @@ import collections
 import dataclasses
 import math
 
-from ..parameters import choice, describe, pair, param, require, require_choices, require_finite
+from ..parameters import choice, describe, param, require, require_choices, require_finite, store_pairs
 from ..signals import ANGLES, RATES, Signal, measured, names
 
 INPUT_SIGNALS = measured(ANGLES + RATES)
@@ -111,6 +111,11 @@ class Parameters:
         require(self, ("K_Pm1", "K_Pm2", "K_I1", "K_I2", "tau_v"))
         require_finite(self, ("K_Pl1", "K_Pl2", "q_ref1", "q_ref2"))
         require_choices(self)
+        store_pairs(self, PAIRS)  # P.K_Pm = (K_Pm1, K_Pm2), ...: what the equations read
+
+
+#: The per-joint parameters, each stored as a pair ``P.<stem> = (<stem>1, <stem>2)``.
+PAIRS = ("K_Pm", "K_Pl", "K_I", "q_ref")
 
 
 PARAMETERS = describe(Parameters)
@@ -190,12 +195,11 @@ def control(P, x_c, y):
     ``y`` holds the angles, then the velocities to use in the order of the rate inputs: measured,
     or estimated by :func:`velocities`.
     """
-    q_m, dq_l, dq_m = y[2:4], y[4:6], y[6:8]
-    return tuple(
-        -P_m * dqm - K_i * (qm - qr) - P_l * dql
-        for P_m, K_i, P_l, qm, qr, dql, dqm in zip(
-            pair(P, "K_Pm"), pair(P, "K_I"), pair(P, "K_Pl"), q_m, pair(P, "q_ref"), dq_l, dq_m
-        )
+    q_m1, q_m2, dq_l1, dq_l2, dq_m1, dq_m2 = y[2:8]
+    (K_Pm1, K_Pm2), (K_I1, K_I2), (K_Pl1, K_Pl2), (r1, r2) = P.K_Pm, P.K_I, P.K_Pl, P.q_ref
+    return (
+        -K_Pm1 * dq_m1 - K_I1 * (q_m1 - r1) - K_Pl1 * dq_l1,
+        -K_Pm2 * dq_m2 - K_I2 * (q_m2 - r2) - K_Pl2 * dq_l2,
     )
 
 
@@ -211,7 +215,8 @@ def state_derivative(P, x_c, y):
 
 def storage(P, x_c, y):
     """H_c = 1/2 ||q_m - q_*||^2_{K_I} [J with k_tau = 1 N m/A]."""
-    return 0.5 * sum(k * (qm - qr) ** 2 for k, qm, qr in zip(pair(P, "K_I"), y[2:4], pair(P, "q_ref")))
+    (K_I1, K_I2), (r1, r2) = P.K_I, P.q_ref
+    return 0.5 * (K_I1 * (y[2] - r1) ** 2 + K_I2 * (y[3] - r2) ** 2)
 
 
 def gain_conditions(P, plant):

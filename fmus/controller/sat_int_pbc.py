@@ -27,7 +27,7 @@ and table ``cpar``.
 """
 import dataclasses
 
-from ..parameters import describe, pair, param, require
+from ..parameters import describe, param, require, store_pairs
 from ..signals import names, state
 from . import sat_pbc, saturation
 
@@ -64,27 +64,34 @@ class Parameters(sat_pbc.Parameters):
     def __post_init__(self):
         super().__post_init__()
         require(self, ("alpha_s1", "alpha_s2", "beta_s1", "beta_s2", "K_sigma1", "K_sigma2"))
+        store_pairs(self, SIGMA_PAIRS)  # beside Prop. 2's (sat_pbc.PAIRS), stored by super().__post_init__()
+
+
+#: The per-joint parameters of the sigma terms, each stored as a pair ``P.<stem> = (<stem>1, <stem>2)``.
+SIGMA_PAIRS = ("alpha_s", "beta_s", "K_sigma")
 
 
 PARAMETERS = describe(Parameters)
 
 
-def _sigma_terms(P, x_c):
-    return pair(P, "alpha_s"), pair(P, "beta_s"), x_c[4:6]
+def _sigma_gradients(P, x_c):
+    """``grad Phi_sigma(sigma)``, a pair [A]."""
+    (a1, a2), (b1, b2) = P.alpha_s, P.beta_s
+    return saturation.gradient(a1, b1, x_c[4]), saturation.gradient(a2, b2, x_c[5])
 
 
 def bounds(P):
     """Saturation bounds alpha_l_i + alpha_m_i + alpha_s_i of |u_i| [A]."""
-    return tuple(b + a for b, a in zip(sat_pbc.bounds(P), pair(P, "alpha_s")))
+    b1, b2 = sat_pbc.bounds(P)
+    return b1 + P.alpha_s[0], b2 + P.alpha_s[1]
 
 
 def control(P, x_c, y):
     """Eq. ``uxi``: the motor command ``(u_1, u_2)`` [A]."""
-    g_l, g_m = sat_pbc.gradients(P, x_c, y)
-    g_s = tuple(map(saturation.gradient, *_sigma_terms(P, x_c)))
-    return tuple(
-        saturation.bounded(-gl - gm - gs, b) for gl, gm, gs, b in zip(g_l, g_m, g_s, bounds(P))
-    )
+    (g_l1, g_l2), (g_m1, g_m2) = sat_pbc.gradients(P, x_c, y)
+    g_s1, g_s2 = _sigma_gradients(P, x_c)
+    b1, b2 = bounds(P)
+    return saturation.bounded(-g_l1 - g_m1 - g_s1, b1), saturation.bounded(-g_l2 - g_m2 - g_s2, b2)
 
 
 def equilibrium_states(P):
@@ -94,17 +101,19 @@ def equilibrium_states(P):
 
 def state_derivative(P, x_c, y):
     """``d(x_cl, x_cm, sigma)/dt``: eq. ``xc`` and the sigma dynamics of Prop. 3."""
-    hess = tuple(map(saturation.hessian, *_sigma_terms(P, x_c)))
+    (a1, a2), (b1, b2), (r1, r2), (k1, k2) = P.alpha_s, P.beta_s, P.q_ref, P.K_sigma
+    s1, s2 = x_c[4], x_c[5]
     d_sigma = [
-        h * (qm - qr) - k * s
-        for h, qm, qr, k, s in zip(hess, y[2:4], pair(P, "q_ref"), pair(P, "K_sigma"), x_c[4:6])
+        saturation.hessian(a1, b1, s1) * (y[2] - r1) - k1 * s1,
+        saturation.hessian(a2, b2, s2) * (y[3] - r2) - k2 * s2,
     ]
     return sat_pbc.state_derivative(P, x_c, y) + d_sigma
 
 
 def storage(P, x_c, y):
     """H_c = Phi_l + Phi_m + 1/2 ||x_cm||^2_{K_c} + Phi_sigma(sigma) (not a Lyapunov function)."""
-    return sat_pbc.storage(P, x_c, y) + sum(map(saturation.potential, *_sigma_terms(P, x_c)))
+    (a1, a2), (b1, b2) = P.alpha_s, P.beta_s
+    return sat_pbc.storage(P, x_c, y) + (saturation.potential(a1, b1, x_c[4]) + saturation.potential(a2, b2, x_c[5]))
 
 
 gain_conditions = sat_pbc.gain_conditions

@@ -28,7 +28,7 @@ The defaults are the gains of eq. ``gains`` with case C1 of table ``acase``.
 """
 import dataclasses
 
-from ..parameters import describe, pair, param, require, require_finite
+from ..parameters import describe, param, require, require_finite, store_pairs
 from ..signals import ANGLES, measured, names, state
 from . import saturation
 
@@ -69,6 +69,11 @@ class Parameters:
         require(self, ("alpha_l1", "alpha_l2", "alpha_m1", "alpha_m2"), positive=False)
         require(self, ("beta_l1", "beta_l2", "beta_m1", "beta_m2"))
         require(self, ("R_cl1", "R_cl2", "R_cm1", "R_cm2", "K_c1", "K_c2"))
+        store_pairs(self, PAIRS)  # P.q_ref = (q_ref1, q_ref2), ...: what the equations read
+
+
+#: The per-joint parameters, each stored as a pair ``P.<stem> = (<stem>1, <stem>2)``.
+PAIRS = ("q_ref", "alpha_l", "alpha_m", "beta_l", "beta_m", "R_cl", "R_cm", "K_c")
 
 
 PARAMETERS = describe(Parameters)
@@ -89,35 +94,38 @@ def equilibrium_states(P):
 
 def errors(P, x_c, y):
     """``(z_l, z_m)``, each a pair: the arguments of Phi_l and Phi_m."""
-    q_ref = pair(P, "q_ref")
-    z_l = tuple(q - r + x for q, r, x in zip(y[0:2], q_ref, x_c[0:2]))
-    z_m = tuple(q - r + x for q, r, x in zip(y[2:4], q_ref, x_c[2:4]))
+    r1, r2 = P.q_ref
+    z_l = (y[0] - r1 + x_c[0], y[1] - r2 + x_c[1])
+    z_m = (y[2] - r1 + x_c[2], y[3] - r2 + x_c[3])
     return z_l, z_m
 
 
 def gradients(P, x_c, y):
     """``(grad Phi_l(z_l), grad Phi_m(z_m))``, each a pair [A]."""
-    z_l, z_m = errors(P, x_c, y)
-    g_l = tuple(map(saturation.gradient, pair(P, "alpha_l"), pair(P, "beta_l"), z_l))
-    g_m = tuple(map(saturation.gradient, pair(P, "alpha_m"), pair(P, "beta_m"), z_m))
+    (z_l1, z_l2), (z_m1, z_m2) = errors(P, x_c, y)
+    (a_l1, a_l2), (b_l1, b_l2) = P.alpha_l, P.beta_l
+    (a_m1, a_m2), (b_m1, b_m2) = P.alpha_m, P.beta_m
+    g_l = (saturation.gradient(a_l1, b_l1, z_l1), saturation.gradient(a_l2, b_l2, z_l2))
+    g_m = (saturation.gradient(a_m1, b_m1, z_m1), saturation.gradient(a_m2, b_m2, z_m2))
     return g_l, g_m
 
 
 def bounds(P):
     """Saturation bounds alpha_l_i + alpha_m_i of |u_i| [A]."""
-    return tuple(a + b for a, b in zip(pair(P, "alpha_l"), pair(P, "alpha_m")))
+    return P.alpha_l[0] + P.alpha_m[0], P.alpha_l[1] + P.alpha_m[1]
 
 
 def control(P, x_c, y):
     """Eq. ``uzeta``: the motor command ``(u_1, u_2)`` [A]."""
-    g_l, g_m = gradients(P, x_c, y)
-    return tuple(saturation.bounded(-gl - gm, b) for gl, gm, b in zip(g_l, g_m, bounds(P)))
+    (g_l1, g_l2), (g_m1, g_m2) = gradients(P, x_c, y)
+    b1, b2 = bounds(P)
+    return saturation.bounded(-g_l1 - g_m1, b1), saturation.bounded(-g_l2 - g_m2, b2)
 
 
 def state_derivative(P, x_c, y):
     """Eq. ``xc``: ``d(x_cl, x_cm)/dt``."""
     g_l, g_m = gradients(P, x_c, y)
-    R_cl, R_cm, K_c = pair(P, "R_cl"), pair(P, "R_cm"), pair(P, "K_c")
+    R_cl, R_cm, K_c = P.R_cl, P.R_cm, P.K_c
     return [
         -R_cl[0] * g_l[0],
         -R_cl[1] * g_l[1],
@@ -128,10 +136,13 @@ def state_derivative(P, x_c, y):
 
 def storage(P, x_c, y):
     """H_c = Phi_l(z_l) + Phi_m(z_m) + 1/2 ||x_cm||^2_{K_c}."""
-    z_l, z_m = errors(P, x_c, y)
-    phi_l = sum(map(saturation.potential, pair(P, "alpha_l"), pair(P, "beta_l"), z_l))
-    phi_m = sum(map(saturation.potential, pair(P, "alpha_m"), pair(P, "beta_m"), z_m))
-    spring = 0.5 * sum(k * x * x for k, x in zip(pair(P, "K_c"), x_c[2:4]))
+    (z_l1, z_l2), (z_m1, z_m2) = errors(P, x_c, y)
+    (a_l1, a_l2), (b_l1, b_l2) = P.alpha_l, P.beta_l
+    (a_m1, a_m2), (b_m1, b_m2) = P.alpha_m, P.beta_m
+    phi_l = saturation.potential(a_l1, b_l1, z_l1) + saturation.potential(a_l2, b_l2, z_l2)
+    phi_m = saturation.potential(a_m1, b_m1, z_m1) + saturation.potential(a_m2, b_m2, z_m2)
+    (k1, k2), x_cm1, x_cm2 = P.K_c, x_c[2], x_c[3]
+    spring = 0.5 * (k1 * x_cm1 * x_cm1 + k2 * x_cm2 * x_cm2)
     return phi_l + phi_m + spring
 
 
