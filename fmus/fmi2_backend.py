@@ -41,6 +41,8 @@ STEP_RESULTS = {Status.ok: True, Status.warning: True, Status.discard: False, St
 #: The value getters pythonfmu calls, with the value a getter returns for a variable it cannot read.
 REAL_GETTER, REAL_TYPE = "get_real", Real  # the getter that the glue speeds up, and its type
 GETTERS = {"get_real": math.nan, "get_integer": 0, "get_boolean": False, "get_string": ""}
+#: The setter of the Real values: the glue writes the Real inputs straight into the instance.
+REAL_SETTER = "set_real"
 #: The value setters pythonfmu calls.
 SETTERS = ("set_real", "set_integer", "set_boolean", "set_string")
 

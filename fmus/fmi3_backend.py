@@ -20,6 +20,8 @@ STEP_RESULTS = {status: Fmi3StepResult(status=status)
 REAL_GETTER, REAL_TYPE = "get_float64", Float64  # the getter that the glue speeds up, and its type
 GETTERS = {"get_float64": math.nan, "get_int32": 0, "get_int64": 0, "get_uint64": 0, "get_boolean": False,
            "get_string": ""}
+#: The setter of the Real values: the glue writes the Real inputs straight into the instance.
+REAL_SETTER = "set_float64"
 #: The value setters pythonfmu3 calls.
 SETTERS = ("set_float64", "set_int32", "set_int64", "set_uint64", "set_boolean", "set_string")
 

@@ -93,6 +93,10 @@ class GlueSlave(fmi.Slave):
         self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
         self._pending = ""  # the call it arrived in, until a doStep has reported it
         self._outputs = None  # every output, computed on the first read after a change (see :meth:`output`)
+        self._output_index = {}  # value reference -> position of each output
+        self._input_index = {}  # value reference -> name of each input (of declare_signals)
+        self._read_plans = {}  # tuple of value references -> their output positions, or () (see _guarded_getter)
+        self._write_plans = {}  # tuple of value references -> their input names, or () (see _guarded_setter)
         self._nonfinite = set()  # outputs last seen non-finite (logged when they become so)
         self._revision = 0  # bumped whenever the internal state changes
         fmi.declare_time(self)
@@ -112,9 +116,11 @@ class GlueSlave(fmi.Slave):
         if getter is None:
             setattr(self, name, float(start))
             self.state_attributes.append(name)
-        self.register_variable(fmi.Float(name, unit, **kwargs))
+        variable = fmi.Float(name, unit, **kwargs)
+        self.register_variable(variable)
         if unit and unit not in self._units:
             self._units.append(unit)
+        return variable.value_reference
 
     def declare_string(self, name, description, start):
         """Register a fixed String parameter."""
@@ -137,12 +143,15 @@ class GlueSlave(fmi.Slave):
 
     def declare_signals(self, signals, causality):
         """Register signals (:class:`fmus.signals.Signal`): inputs, or the outputs of :meth:`compute_outputs`."""
-        for k, each in enumerate(signals):
+        for each in signals:
             if causality == Causality.output:
-                self.declare(each.name, causality, each.unit, each.description, getter=lambda k=k: self.output(k))
+                k = len(self._output_names)  # its position in compute_outputs
+                vr = self.declare(each.name, causality, each.unit, each.description, getter=lambda k=k: self.output(k))
+                self._output_index[vr] = k
             else:  # setting an input invalidates the outputs
-                self.declare(each.name, causality, each.unit, each.description, start=0.0,
-                             setter=lambda value, name=each.name: self._set_input(name, value))
+                vr = self.declare(each.name, causality, each.unit, each.description, start=0.0,
+                                  setter=lambda value, name=each.name: self._set_input(name, value))
+                self._input_index[vr] = each.name
 
     def _tabulate_real_getters(self):
         self._real_getters = {vr: v.getter for vr, v in self.vars.items()
@@ -152,6 +161,22 @@ class GlueSlave(fmi.Slave):
     def _set_input(self, name, value):
         self.__dict__[name] = value
         self._outputs = None
+
+    def _read_plan(self, key):
+        """The output positions of the value references ``key``, or () unless all are outputs (for the getter)."""
+        index = self._output_index
+        plan = tuple(index[vr] for vr in key) if key and all(vr in index for vr in key) else ()
+        if len(self._read_plans) < 256:  # a host reads a few sets of variables, over and over
+            self._read_plans[key] = plan
+        return plan
+
+    def _write_plan(self, key):
+        """The names of the value references ``key``, or () unless all are inputs (for the setter; see :meth:`_set_input`)."""
+        index = self._input_index
+        plan = tuple(index[vr] for vr in key) if key and all(vr in index for vr in key) else ()
+        if len(self._write_plans) < 256:
+            self._write_plans[key] = plan
+        return plan
 
     def build_parameters(self, parameter_class, values=None):
         """The parameter dataclass from ``values`` (default: the current ones); a bad value raises ParameterError."""
@@ -174,14 +199,20 @@ class GlueSlave(fmi.Slave):
         """
         values = self._outputs
         if values is None:
-            try:
-                values = tuple(self.compute_outputs())
-            except Exception as error:  # see the module docstring
-                values = (math.nan,) * len(self._output_names)
-                self.log(f"outputs at t = {self.now!r} cannot be computed ({error!r}): all are NaN", Status.error)
-            self._note_nonfinite(values)
-            self._outputs = values
+            values = self._evaluate_outputs()
         return values[k]
+
+    def _evaluate_outputs(self):
+        """All outputs as floats, from :meth:`compute_outputs`; kept until the state or an input changes."""
+        try:
+            values = tuple(map(float, self.compute_outputs()))
+        except Exception as error:  # see the module docstring
+            values = (math.nan,) * len(self._output_names)
+            self.log(f"outputs at t = {self.now!r} cannot be computed ({error!r}): all are NaN", Status.error)
+        if self._nonfinite or not math.isfinite(sum(values)):  # a sum is finite only if every term is
+            self._note_nonfinite(values)
+        self._outputs = values
+        return values
 
     def compute_outputs(self):
         """Every output, in the order of declaration (subclasses)."""
@@ -362,8 +393,10 @@ class GlueSlave(fmi.Slave):
 def _guarded_getter(name, fallback):
     """The runtime's getter ``name``, which returns ``fallback`` (and logs) for a value it cannot read.
 
-    Reals are read on every sample: they skip the runtime's per-variable type checks, through a
-    table of the Real variables' getters (anything else takes the runtime's path).
+    Reals are read on every sample: they skip the runtime's per-variable type checks. A read of
+    outputs only takes them from the outputs computed once per change (:meth:`GlueSlave.output`),
+    by their positions, kept per tuple of value references; any other read of Reals goes through
+    a table of the Real variables' getters (anything else takes the runtime's path).
     """
     base = getattr(fmi.Slave, name)
     fast = name == fmi.REAL_GETTER
@@ -371,6 +404,15 @@ def _guarded_getter(name, fallback):
     def get(self, vrs):
         try:
             if fast:
+                key = tuple(vrs)
+                plan = self._read_plans.get(key)
+                if plan is None:
+                    plan = self._read_plan(key)
+                if plan:
+                    values = self._outputs
+                    if values is None:
+                        values = self._evaluate_outputs()
+                    return [values[k] for k in plan]
                 getters = self.__dict__.get("_real_getters") or self._tabulate_real_getters()
                 return [float(getters[vr]()) for vr in vrs]
             return base(self, vrs)
@@ -395,11 +437,25 @@ def _guarded_setter(name):
 
     A fixed parameter may only be set before ``exitInitializationMode`` (FMI 2.0, 3.0); the
     runtimes would take it later and report it back while the model keeps the old value.
+    Real inputs are set on every sample: a write of inputs only stores them straight into the
+    instance (as their setters do) by their names, kept per tuple of value references.
     """
     base = getattr(fmi.Slave, name)
+    fast = name == fmi.REAL_SETTER
 
     def set_(self, vrs, values):
         try:
+            if fast:
+                key = tuple(vrs)
+                plan = self._write_plans.get(key)
+                if plan is None:
+                    plan = self._write_plan(key)
+                if plan:
+                    state = self.__dict__
+                    for attribute, value in zip(plan, values):
+                        state[attribute] = value
+                    self._outputs = None
+                    return
             if self.mode in ("stepping", "terminated"):
                 fixed = self.__dict__.get("_fixed_vrs")
                 if fixed is None:
