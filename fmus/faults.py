@@ -14,6 +14,7 @@ INTERRUPTED = "interrupted by KeyboardInterrupt"
 #: The one key of what getFMUstate or deSerializeFMUstate return when they cannot return a state;
 #: its value says why, and setFMUstate refuses it with that reason.
 NOT_A_STATE = "flexcosim: not an FMU state"
+_INF = math.inf
 
 
 class StateError(ValueError):
@@ -48,6 +49,8 @@ def step_problem(current_time, step_size):
     -------
     str
     """
+    if type(step_size) is float and type(current_time) is float and 0.0 < step_size < _INF and -_INF < current_time < _INF:
+        return ""  # the usual call, two finite floats (the checks below give the same answer)
     if not (is_number(step_size) and math.isfinite(step_size) and step_size > 0.0):
         return f"the step size {step_size!r} must be finite and > 0"
     if not (is_number(current_time) and math.isfinite(current_time)):

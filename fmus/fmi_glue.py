@@ -50,6 +50,7 @@ import copy
 import dataclasses
 import json
 import math
+import operator
 import signal
 import threading
 
@@ -560,13 +561,14 @@ class ControllerSlave(GlueSlave):
         self.declare_parameters(*interface.fmu_parameters(law))
         self._P = law.Parameters()
         self.declare_signals(law.INPUT_SIGNALS, Causality.input)
+        self._read_measurements = operator.attrgetter(*law.INPUTS)  # the inputs, in the law's order, as a tuple
         self.x_c = [0.0] * len(law.STATES)
         self.state_attributes.append("x_c")
         self.declare_signals(interface.output_signals(law), Causality.output)
         self.feedthrough = interface.feedthrough(law)
 
     def measurements(self):
-        return [getattr(self, name) for name in self.law.INPUTS]
+        return list(self._read_measurements(self))
 
     def compute_outputs(self):
         return interface.outputs(self.law, self._P, self.x_c, self.measurements())

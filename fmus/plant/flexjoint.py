@@ -179,10 +179,13 @@ def momenta(P, q_l2, v):
     return (m11 * v[0] + m12 * v[1], m12 * v[0] + m22 * v[1], P.I_m1 * v[2], P.I_m2 * v[3])
 
 
-def hamiltonian(P, x):
-    """Stored energy H(q, p) [J]: kinetic plus spring energy; +inf where it overflows (H >= 0)."""
-    v = velocities(P, x)
-    kinetic = 0.5 * sum(pi * vi for pi, vi in zip(x[4:8], v))
+def hamiltonian(P, x, v=None):
+    """Stored energy H(q, p) [J]: kinetic plus spring energy; +inf where it overflows (H >= 0).
+
+    ``v`` is :func:`velocities` at ``x``, if the caller has it already.
+    """
+    v = velocities(P, x) if v is None else v
+    kinetic = 0.5 * (x[4] * v[0] + x[5] * v[1] + x[6] * v[2] + x[7] * v[3])
     try:
         spring = 0.5 * (P.k_s1 * (x[0] - x[2]) ** 2 + P.k_s2 * (x[1] - x[3]) ** 2)
     except OverflowError:  # float ** raises where * would give inf
@@ -222,6 +225,8 @@ def non_finite_commands(i_m):
     list of tuple
         ``(name, value)`` for each command whose motor :func:`motor_torque` switches off.
     """
+    if all(map(math.isfinite, i_m)):  # the usual case, without a list per command
+        return []
     return [(signal.name, value) for signal, value in zip(INPUTS, i_m) if not math.isfinite(value)]
 
 
@@ -280,8 +285,11 @@ def settled_mode(P, x, tau, mode):
 
 def friction_torques(P, x, tau, mode):
     """The friction torques ``(F_f1, F_f2)`` [N m] on the motors in ``mode`` (0 on a motor without friction)."""
+    motors = frictions(P)
+    if not motors:
+        return 0.0, 0.0
     T, F_f = other_torques(P, x, tau), [0.0, 0.0]
-    for i, F_s, F_c, v_s in frictions(P):
+    for i, F_s, F_c, v_s in motors:
         F_f[i] = friction.friction_torque(mode[i], x[6 + i] / (P.I_m1, P.I_m2)[i], T[i], F_s, F_c, v_s)
     return tuple(F_f)
 
@@ -325,9 +333,9 @@ def check_mode(P, x, mode):
             raise ValueError(f"mode[{i}] = 0 (stuck) needs friction on motor {i + 1} and p_m{i + 1} = 0")
 
 
-def measured(P, x):
-    """The signals of :data:`MEASURED` (angles, then their rates) at state ``x``."""
-    return (*x[0:4], *velocities(P, x))
+def measured(P, x, v=None):
+    """The signals of :data:`MEASURED` (angles, then their rates) at state ``x`` (``v`` as in :func:`hamiltonian`)."""
+    return (*x[0:4], *(velocities(P, x) if v is None else v))
 
 
 def outputs(P, x, i_m, faulted=False, mode=None):
@@ -340,8 +348,9 @@ def outputs(P, x, i_m, faulted=False, mode=None):
     fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
     tau = motor_torque(P, *i_m)
     mode = settled_mode(P, x, tau, FREE) if mode is None else mode
-    stuck = (1.0 if m == friction.STUCK else 0.0 for m in mode)
-    return (*measured(P, x), hamiltonian(P, x), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
+    stuck = [1.0 if m == friction.STUCK else 0.0 for m in mode]
+    v = velocities(P, x)
+    return (*measured(P, x, v), hamiltonian(P, x, v), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
 
 
 def power_flows(P, x, tau, mode=None):

@@ -51,5 +51,5 @@ class FlexJointPlant(GlueSlave):
         tau = flexjoint.motor_torque(self._P, *i_m)
         x, h_next, mode = motion.step(self._P, self.x, tau, self.motor_mode, step_size, self._tol, self.h_next)
         values = {"x": x, "h_next": h_next, "motor_mode": mode, "faulted": self.faulted or bool(off),
-                  "_off": tuple(n for n, _ in off)}
+                  "_off": tuple(n for n, _ in off) if off else ()}
         return values, Status.warning if off else Status.ok
