@@ -586,8 +586,8 @@ class ControllerSlave(GlueSlave):
     def advance(self, current_time, step_size):
         if not self.law.STATES:
             return {}, Status.ok
-        y = self.measurements()
-        f = lambda x: self.law.state_derivative(self._P, x, y)  # noqa: E731
+        y, state_derivative, P = self.measurements(), self.law.state_derivative, self._P
+        f = lambda x: state_derivative(P, x, y)  # noqa: E731
         if self.observer_method == "euler":
             return {"x_c": euler_step(f, self.x_c, step_size)}, Status.ok
         return {"x_c": rk4_integrate(f, self.x_c, step_size, self.max_step)}, Status.ok

@@ -1,0 +1,121 @@
+"""Benchmark of the FMU hot paths: the bare fmpy Gauss-Seidel loop over the plant and each controller.
+
+Per 1 ms sample: read the 4 angles (PiPbc: and the 4 rates) from FlexJointPlant, set them on the
+controller, read its 2 currents, set them on the plant, one doStep of each, one numpy row. The FMUs
+are built from this source tree into a temporary folder; the loop of each pair (plant + SatPbc,
+SatIntPbc, PiPbc) runs in a fresh process (as a host would load them), ``--repeats`` times in turn,
+and the median cost per sample is printed. With ``--against DIR`` the FMUs of another ``fmus``
+source tree are built as well and measured alternately with these, in the same run, so that both
+see the same load; the ratio is printed beside them. On a shared machine only the ratio means much.
+
+Usage: python benchmarks/bench_fmus.py [--seconds 20] [--repeats 3] [--against /other/checkout/fmus]
+"""
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTROLLERS = ("SatPbc", "SatIntPbc", "PiPbc")
+SIGNALS = ("q_l1", "q_l2", "q_m1", "q_m2", "dq_l1", "dq_l2", "dq_m1", "dq_m2")
+
+
+def bare_loop(fmu_dir, controller, seconds, h=1e-3):
+    """The bare loop over ``fmu_dir``'s plant and ``controller``; the cost per sample [us] (the loop alone)."""
+    import shutil
+    import time
+
+    import numpy as np
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def load(path):
+        md = read_model_description(path)
+        unzipped = extract(path)
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName=md.modelName)
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        return slave, {v.name: v.valueReference for v in md.modelVariables}, unzipped
+
+    plant, pvr, plant_dir = load(f"{fmu_dir}/FlexJointPlant.fmu")
+    ctrl, cvr, ctrl_dir = load(f"{fmu_dir}/{controller}.fmu")
+    inputs = [name for name in SIGNALS if name in cvr]
+    y_vr, y_cvr = [pvr[n] for n in inputs], [cvr[n] for n in inputs]
+    u_cvr, u_vr = [cvr["i_m1"], cvr["i_m2"]], [pvr["i_m1"], pvr["i_m2"]]
+    n = int(round(seconds / h))
+    rows = np.empty((n + 1, 1 + len(inputs) + 2))
+    start = time.perf_counter()
+    for j in range(n + 1):
+        t = j * h
+        y = plant.getReal(y_vr)
+        ctrl.setReal(y_cvr, y)
+        u = ctrl.getReal(u_cvr)
+        plant.setReal(u_vr, u)
+        rows[j] = [t, *y, *u]
+        if j < n:
+            plant.doStep(t, h)
+            ctrl.doStep(t, h)
+    elapsed = time.perf_counter() - start
+    for slave in (plant, ctrl):
+        slave.terminate()
+        slave.freeInstance()
+    shutil.rmtree(plant_dir, ignore_errors=True)
+    shutil.rmtree(ctrl_dir, ignore_errors=True)
+    return elapsed / n * 1e6, float(rows[-1, 1])
+
+
+def measure(fmu_dir, controller, seconds):
+    """One bare loop in a fresh process: ``(us per sample, q_l1 at the end)``."""
+    out = subprocess.run([sys.executable, __file__, "--worker", str(fmu_dir), controller, str(seconds)],
+                         check=True, capture_output=True, text=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
+def build(source_dir, out_dir):
+    sys.path.insert(0, str(ROOT))
+    from orchestrator.fmu.build import build_all
+
+    build_all(out_dir, source_dir=source_dir, force=True)
+    return out_dir
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated time per loop [s] (default 20)")
+    parser.add_argument("--repeats", type=int, default=3, help="loops per pair and build; the median is shown")
+    parser.add_argument("--against", type=Path, help="another fmus source tree, measured alternately")
+    parser.add_argument("--worker", nargs=3, metavar=("DIR", "CONTROLLER", "SECONDS"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        cost, q_end = bare_loop(args.worker[0], args.worker[1], float(args.worker[2]))
+        print(cost, repr(q_end))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        builds = {"this": build(ROOT / "fmus", Path(tmp) / "this")}
+        if args.against:
+            builds["against"] = build(args.against.resolve(), Path(tmp) / "against")
+        costs = {(name, c): [] for name in builds for c in CONTROLLERS}
+        ends = {}
+        for _ in range(args.repeats):
+            for controller in CONTROLLERS:
+                for name, fmu_dir in builds.items():
+                    cost, ends[name, controller] = measure(fmu_dir, controller, args.seconds)
+                    costs[name, controller].append(cost)
+    print(f"bare fmpy Gauss-Seidel loop, {args.seconds:g} s at 1 ms, median of {args.repeats} [us/sample]")
+    for controller in CONTROLLERS:
+        this = statistics.median(costs["this", controller])
+        line = f"  FlexJointPlant + {controller:<10} {this:7.1f}"
+        if args.against:
+            other = statistics.median(costs["against", controller])
+            same = "same" if ends["this", controller] == ends["against", controller] else "DIFFERENT"
+            line += f"   against {other:7.1f}   ratio {this / other:5.2f}   q_l1(T) {same}"
+        print(line, "  runs:", " ".join(f"{c:.1f}" for c in costs["this", controller]))
+
+
+if __name__ == "__main__":
+    main()
