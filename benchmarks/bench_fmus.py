@@ -5,8 +5,9 @@ controller, read its 2 currents, set them on the plant, one doStep of each, one 
 are built from this source tree into a temporary folder; the loop of each pair (plant + SatPbc,
 SatIntPbc, PiPbc) runs in a fresh process (as a host would load them), ``--repeats`` times in turn,
 and the median cost per sample is printed. With ``--against DIR`` the FMUs of another ``fmus``
-source tree are built as well and measured alternately with these, in the same run, so that both
-see the same load; the ratio is printed beside them. On a shared machine only the ratio means much.
+source tree are built as well and measured alternately with these (this, other; then other, this),
+in the same run, so that both see the same load; the median of the ratios of the pairs measured
+back to back is printed beside them. On a shared machine only the ratio means much.
 
 Usage: python benchmarks/bench_fmus.py [--seconds 20] [--repeats 3] [--against /other/checkout/fmus]
 """
@@ -101,9 +102,9 @@ def main():
             builds["against"] = build(args.against.resolve(), Path(tmp) / "against")
         costs = {(name, c): [] for name in builds for c in CONTROLLERS}
         ends = {}
-        for _ in range(args.repeats):
+        for repeat in range(args.repeats):
             for controller in CONTROLLERS:
-                for name, fmu_dir in builds.items():
+                for name, fmu_dir in (list(builds.items())[::-1] if repeat % 2 else builds.items()):
                     cost, ends[name, controller] = measure(fmu_dir, controller, args.seconds)
                     costs[name, controller].append(cost)
     print(f"bare fmpy Gauss-Seidel loop, {args.seconds:g} s at 1 ms, median of {args.repeats} [us/sample]")
@@ -112,8 +113,10 @@ def main():
         line = f"  FlexJointPlant + {controller:<10} {this:7.1f}"
         if args.against:
             other = statistics.median(costs["against", controller])
+            ratio = statistics.median(a / b for a, b in zip(costs["this", controller], costs["against", controller]))
             same = "same" if ends["this", controller] == ends["against", controller] else "DIFFERENT"
-            line += f"   against {other:7.1f}   ratio {this / other:5.2f}   q_l1(T) {same}"
+            line += f"   against {other:7.1f}   ratio {ratio:5.2f}   q_l1(T) {same}"
+            line += "   runs against: " + " ".join(f"{c:.1f}" for c in costs["against", controller])
         print(line, "  runs:", " ".join(f"{c:.1f}" for c in costs["this", controller]))
 
 

@@ -128,10 +128,11 @@ def _attempt(f, x, k1, h, rtol, atol, z=None):
     x_new = [x[i] + b1 * k1[i] + b2 * k2[i] + b3 * k3[i] + b4 * k4[i] + b5 * k5[i] + b6 * k6[i] for i in n]
     k7 = f(x_new)
     # the scaled error max_i |e_i| / (atol + rtol max(|x_i|, |x_new_i|)), as the builtin max takes it
+    # (e_i without _axpy's leading 0.0 + : that changes at most the sign of a zero, which abs drops)
     e1, e2, e3, e4, e5, e6, e7 = h * _E1, h * _E2, h * _E3, h * _E4, h * _E5, h * _E6, h * _E7
     err = None
     for i in n:
-        e = 0.0 + e1 * k1[i] + e2 * k2[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * k7[i]
+        e = e1 * k1[i] + e2 * k2[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * k7[i]
         before, after = abs(x[i]), abs(x_new[i])
         scaled = abs(e) / (atol + rtol * (after if after > before else before))
         if err is None or scaled > err:

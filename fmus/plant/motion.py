@@ -85,7 +85,8 @@ def step(P, x, tau, mode, duration, tol, h_start):
         The mode at the end.
     """
     if not flexjoint.frictions(P):
-        f = lambda z: flexjoint.derivatives(P, z, tau)  # noqa: E731
+        derivatives = flexjoint.derivatives
+        f = lambda z: derivatives(P, z, tau)  # noqa: E731
         x, h_next = dopri5_integrate(f, x, duration, tol.rtol, tol.atol, h_start)
         return x, h_next, list(mode)
     f, events, switch = hybrid_system(P, tau)
