@@ -338,15 +338,16 @@ def measured(P, x, v=None):
     return (*x[0:4], *(velocities(P, x) if v is None else v))
 
 
-def outputs(P, x, i_m, faulted=False, mode=None):
+def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``.
 
     ``faulted`` says that an earlier step applied a non-finite command: ``fault`` stays 1 (the FMU
     latches it); it is also 1 while a command in ``i_m`` is not finite. ``mode`` is the friction mode
     the last step ended in; None takes the one the state and commands imply (:func:`settled_mode`).
+    ``tau`` is :func:`motor_torque` of ``i_m``, if the caller has it already.
     """
     fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
-    tau = motor_torque(P, *i_m)
+    tau = motor_torque(P, *i_m) if tau is None else tau
     mode = settled_mode(P, x, tau, FREE) if mode is None else mode
     stuck = [1.0 if m == friction.STUCK else 0.0 for m in mode]
     v = velocities(P, x)

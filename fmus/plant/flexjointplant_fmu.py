@@ -19,6 +19,7 @@ class FlexJointPlant(GlueSlave):
         self.state_attributes += ["x", "h_next", "motor_mode", "faulted"]
         self.finite_attributes |= {"x", "h_next", "motor_mode"}
         self._off = ()  # the commands that were off in the last step (a warning when one turns off)
+        self._torques = (None, None, None, None)  # (P, i_m1, i_m2, tau) of the last torques (see torques)
         self._P, self._tol = flexjoint.PlantParameters(), Tolerances()
         self.declare_signals(flexjoint.OUTPUTS, Causality.output)
 
@@ -26,7 +27,22 @@ class FlexJointPlant(GlueSlave):
         return self.i_m1, self.i_m2
 
     def compute_outputs(self):
-        return flexjoint.outputs(self._P, self.x, self.commands(), self.faulted, self.motor_mode)
+        i_m = self.commands()
+        return flexjoint.outputs(self._P, self.x, i_m, self.faulted, self.motor_mode, self.torques(i_m))
+
+    def torques(self, i_m):
+        """:func:`flexjoint.motor_torque` of the commands ``i_m``, once per command values and parameters.
+
+        A step and the outputs after it see the same commands (the very objects that set_real stored),
+        so the torques the step applied serve the outputs as they are. A memo, not FMU state: it holds
+        the command objects it was computed from, so an identity match is a match of values.
+        """
+        last = self._torques
+        if last[0] is self._P and last[1] is i_m[0] and last[2] is i_m[1]:
+            return last[3]
+        tau = flexjoint.motor_torque(self._P, *i_m)
+        self._torques = (self._P, *i_m, tau)
+        return tau
 
     def configure(self):
         self._P = self.build_parameters(flexjoint.PlantParameters)
@@ -48,7 +64,7 @@ class FlexJointPlant(GlueSlave):
             if name not in self._off:
                 self.log(f"t = {current_time!r}: input {name} = {value!r} is not a finite current command:"
                          f" its motor is off (zero torque); output fault = 1", Status.warning)
-        tau = flexjoint.motor_torque(self._P, *i_m)
+        tau = self.torques(i_m)
         x, h_next, mode = motion.step(self._P, self.x, tau, self.motor_mode, step_size, self._tol, self.h_next)
         values = {"x": x, "h_next": h_next, "motor_mode": mode, "faulted": self.faulted or bool(off),
                   "_off": tuple(n for n, _ in off) if off else ()}
