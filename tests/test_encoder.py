@@ -6,6 +6,7 @@ import struct
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 
 from conftest import resolved_scenario, scenario
 from fmus.sensor import encoder
@@ -179,7 +180,7 @@ def test_a_state_with_a_bad_generator_state_is_refused(open_encoder, rng_state):
     bad = json.dumps(dict(json.loads(good), rng_state=rng_state)).encode()
     expected = trajectory(enc, 5, t0=0.01)
     enc.set_state(state)
-    with pytest.raises(FmuError, match="setFMUstate failed: .*status 3"):  # fmi2Error (before the loader: OK)
+    with pytest.raises(FMICallException, match="status 3"):  # fmi2Error from deSerializeFMUstate itself
         enc.set_state(enc.slave.deserializeFMUState(bad))
     assert any("setFMUstate refused" in m and "rng_state is not a state of random.Random" in m for m in enc.messages)
     assert np.array_equal(trajectory(enc, 5, t0=0.01), expected)  # unchanged

@@ -385,20 +385,15 @@ _BAD_STATES = """
         for inst in targets:
             for attempt in range(2):
                 before, seen = blob(inst), len(inst.messages)
-                try:
-                    state = inst.slave.deserializeFMUState(data)  # OK: setFMUstate checks what it is
-                except FMICallException as error:
-                    failures[f"{name} -> {inst.name}"] = f"deserialize: {error.status}"
-                    continue
-                try:
-                    inst.slave.setFMUState(state)
-                    failures[f"{name} -> {inst.name}"] = "setFMUstate returned OK"
+                try:  # the loader tries the bytes on the instance, then puts its own state back
+                    state = inst.slave.deserializeFMUState(data)
+                    failures[f"{name} -> {inst.name}"] = "deSerializeFMUstate returned OK"
+                    inst.slave.freeFMUState(state)
                 except FMICallException as error:
                     if error.status != 3:  # fmi2Error / fmi3Error, never fatal
-                        failures[f"{name} -> {inst.name}"] = error.status
-                inst.slave.freeFMUState(state)
+                        failures[f"{name} -> {inst.name}"] = f"deserialize: {error.status}"
                 new = inst.messages[seen:]
-                if blob(inst) != before or not any("setFMUstate refused" in m for m in new):
+                if blob(inst) != before or not any("not a serialized FMU state" in m or "refused" in m for m in new):
                     failures[f"{name} -> {inst.name}"] = new
     for inst in (plant, ctrl):
         inst.step(0.01, 0.01)  # still usable
@@ -412,9 +407,10 @@ _BAD_STATES = """
 
 
 def test_deserializing_bytes_that_are_not_a_state_changes_nothing(fmu_file):
-    """Each bad blob, twice, on each instance: deSerializeFMUstate returns OK, setFMUstate refuses it with
-    fmi2Error / fmi3Error (never fmi2Fatal) and logs why, to that instance; the instance is unchanged and steps
-    on. (Before the loader: OK; before the glue's checks: fmi2Fatal, then a crash.)"""
+    """Each bad blob, twice, on each instance: deSerializeFMUstate refuses it with fmi2Error / fmi3Error
+    (never fmi2Fatal) and logs why, to that instance; the instance is unchanged and steps on, and a real
+    state still restores. (Before the loader's check: OK, and setFMUstate refused it; before the glue's
+    checks: fmi2Fatal, then a crash.)"""
     done = run_isolated(_BAD_STATES, fmu_file("FlexJointPlant"), fmu_file("SatIntPbc"))
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout.splitlines()[-1])

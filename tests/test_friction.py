@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 from scipy.integrate import solve_ivp
 
 from fmus.numerics import Tolerances, dopri5_hybrid, dopri5_integrate
@@ -400,7 +401,7 @@ def test_fmu_state_restores_the_mode(open_plant):
     assert state["motor_mode"] == [0.0, -1.0] and state["x"][7] < 0.0
     for mode in ([0.5, -1.0], [0.0, 0.0]):  # not a mode; motor 2 stuck while it moves
         before, seen = bytes(plant.slave.serializeFMUState(plant.get_state())), len(plant.messages)
-        with pytest.raises(FmuError, match="setFMUstate failed: .*status 3"):  # fmi2Error, the FMU unchanged
+        with pytest.raises(FMICallException, match="status 3"):  # fmi2Error from deSerializeFMUstate, the FMU unchanged
             plant.set_state(plant.slave.deserializeFMUState(json.dumps(dict(state, motor_mode=mode)).encode()))
         assert any("setFMUstate refused" in m and "mode" in m for m in plant.messages[seen:])
         assert bytes(plant.slave.serializeFMUState(plant.get_state())) == before

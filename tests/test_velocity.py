@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 from scipy import signal
 
 from fmus.controller import pi_pbc
@@ -236,7 +237,7 @@ def test_a_state_with_a_latched_memory_needs_a_step_length(open_pi):
     state = json.loads(bytes(fmu.slave.serializeFMUState(fmu.get_state())).decode())
     state["h_prev"] = 0.0
     before = fmu.get(OUTPUTS)
-    with pytest.raises(FmuError, match="setFMUstate failed: .*status 3"):  # fmi2Error, the FMU unchanged
+    with pytest.raises(FMICallException, match="status 3"):  # fmi2Error from deSerializeFMUstate, the FMU unchanged
         fmu.set_state(fmu.slave.deserializeFMUState(json.dumps(state).encode()))
     assert any("setFMUstate refused" in m and "h_prev = 0.0 must be > 0 once estimator_started is true" in m
                for m in fmu.messages)

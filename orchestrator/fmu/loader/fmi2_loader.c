@@ -88,9 +88,6 @@ typedef struct {
       (s->runtime, FMUstate, size))                                                                                 \
     X(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size),    \
       (s->runtime, FMUstate, serializedState, size))                                                                \
-    X(fmi2DeSerializeFMUstate,                                                                                      \
-      (fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate * FMUstate),                   \
-      (s->runtime, serializedState, size, FMUstate))                                                                \
     X(fmi2GetDirectionalDerivative,                                                                                 \
       (fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,                                  \
        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]),      \
@@ -120,6 +117,7 @@ static struct {
 #define FC_POINTER(name, params, args) fmi2Status(*name) params;
     FC_FORWARDED(FC_POINTER)
 #undef FC_POINTER
+    fmi2Status (*fmi2DeSerializeFMUstate)(fmi2Component c, const fmi2Byte[], size_t, fmi2FMUstate *);
     fmi2Component (*fmi2Instantiate)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
                                      fmi2Boolean, fmi2Boolean);
     void (*fmi2FreeInstance)(fmi2Component);
@@ -133,6 +131,7 @@ static int fc_bind(void *runtime, char *error, size_t size) {
         return 0;                                                                                                   \
     }
     FC_FORWARDED(FC_RESOLVE)
+    FC_RESOLVE(fmi2DeSerializeFMUstate)
     FC_RESOLVE(fmi2Instantiate)
     FC_RESOLVE(fmi2FreeInstance)
     FC_RESOLVE(fmi2SetDebugLogging)
@@ -199,6 +198,27 @@ static fmi2Status fc_end(fc_instance *s, fmi2Status returned) {
     }
 FC_FORWARDED(FC_DEFINE)
 #undef FC_DEFINE
+
+/* pythonfmu reads serialized bytes in a class method, without the instance or its logger, so bytes that
+   are not a state would only be refused at the next set: set them on the instance here, then put the
+   instance's own state back, and answer Error for bytes that are refused (the instance is unchanged). */
+FC_EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUState) {
+    fc_instance *s = fc_begin(c);
+    if (!s) return fmi2Error;
+    fmi2Status status = fc_fn.fmi2DeSerializeFMUstate(s->runtime, serializedState, size, FMUState);
+    fmi2FMUstate own = NULL;
+    if (status > fmi2Warning || !FMUState || !*FMUState || fc_fn.fmi2GetFMUstate(s->runtime, &own) > fmi2Warning)
+        return fc_end(s, status);
+    if (fc_fn.fmi2SetFMUstate(s->runtime, *FMUState) <= fmi2Warning && s->worst < (int)fmi2Error) {
+        fc_fn.fmi2SetFMUstate(s->runtime, own);
+    } else {
+        fc_fn.fmi2FreeFMUstate(s->runtime, FMUState);
+        *FMUState = NULL;
+        status = fmi2Error;
+    }
+    fc_fn.fmi2FreeFMUstate(s->runtime, &own);
+    return fc_end(s, status);
+}
 
 FC_EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 

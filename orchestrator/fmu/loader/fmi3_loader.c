@@ -101,9 +101,6 @@ typedef void (*fmi3UnlockPreemptionCallback)(void);
       (s->runtime, FMUState, size))                                                                                 \
     X(fmi3SerializeFMUState, (fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size), \
       (s->runtime, FMUState, serializedState, size))                                                                \
-    X(fmi3DeserializeFMUState,                                                                                      \
-      (fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState * FMUState),             \
-      (s->runtime, serializedState, size, FMUState))                                                                \
     X(fmi3GetDirectionalDerivative,                                                                                 \
       (fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,                               \
        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,                  \
@@ -207,6 +204,7 @@ static struct {
 #define FC_POINTER(name, params, args) fmi3Status(*name) params;
     FC_FORWARDED(FC_POINTER)
 #undef FC_POINTER
+    fmi3Status (*fmi3DeserializeFMUState)(fmi3Instance instance, const fmi3Byte[], size_t, fmi3FMUState *);
     fmi3Instance (*fmi3InstantiateCoSimulation)(fmi3String, fmi3String, fmi3String, fmi3Boolean, fmi3Boolean,
                                                 fmi3Boolean, fmi3Boolean, const fmi3ValueReference[], size_t,
                                                 fmi3InstanceEnvironment, fmi3LogMessageCallback,
@@ -224,6 +222,7 @@ static int fc_bind(void *runtime, char *error, size_t size) {
         return 0;                                                                                                   \
     }
     FC_FORWARDED(FC_RESOLVE)
+    FC_RESOLVE(fmi3DeserializeFMUState)
     FC_RESOLVE(fmi3InstantiateCoSimulation)
     FC_RESOLVE(fmi3InstantiateModelExchange)
     FC_RESOLVE(fmi3FreeInstance)
@@ -291,6 +290,27 @@ static fmi3Status fc_end(fc_instance *s, fmi3Status returned) {
     }
 FC_FORWARDED(FC_DEFINE)
 #undef FC_DEFINE
+
+/* pythonfmu reads serialized bytes in a class method, without the instance or its logger, so bytes that
+   are not a state would only be refused at the next set: set them on the instance here, then put the
+   instance's own state back, and answer Error for bytes that are refused (the instance is unchanged). */
+FC_EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState) {
+    fc_instance *s = fc_begin(instance);
+    if (!s) return fmi3Error;
+    fmi3Status status = fc_fn.fmi3DeserializeFMUState(s->runtime, serializedState, size, FMUState);
+    fmi3FMUState own = NULL;
+    if (status > fmi3Warning || !FMUState || !*FMUState || fc_fn.fmi3GetFMUState(s->runtime, &own) > fmi3Warning)
+        return fc_end(s, status);
+    if (fc_fn.fmi3SetFMUState(s->runtime, *FMUState) <= fmi3Warning && s->worst < (int)fmi3Error) {
+        fc_fn.fmi3SetFMUState(s->runtime, own);
+    } else {
+        fc_fn.fmi3FreeFMUState(s->runtime, FMUState);
+        *FMUState = NULL;
+        status = fmi3Error;
+    }
+    fc_fn.fmi3FreeFMUState(s->runtime, &own);
+    return fc_end(s, status);
+}
 
 /* Their parameters go unused. */
 #pragma GCC diagnostic push
