@@ -78,8 +78,6 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from fmus.faults import is_number
-
 from ..errors import FlexcosimError
 from . import schema
 
