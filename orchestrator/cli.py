@@ -48,6 +48,8 @@ def _run(args):
         print(f"flexcosim run: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
     res, m = run(resolved, args.out, args.fmus)
+    for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
+        print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
           f"{Path(args.out) / (res.name + '.csv')}")
     for key, value in m.items():

@@ -195,3 +195,12 @@ def test_a_key_inside_a_bundle_cannot_be_set_too(tmp_path):
                     + '\n[[sweep.law]]\nlabel = "slow"\n"controller.step" = 0.01\n')
     with pytest.raises(ScenarioError, match=r"--set controller.step: this key is swept"):
         load(path, ["controller.step=0.002"])
+
+
+@pytest.mark.parametrize("key, near", [("controler", "controller"), ("mastr", "master")])
+def test_a_table_without_fmu_near_a_component_or_a_schema_key_is_one_typo(key, near):
+    """``--set controler.step=...`` or ``[mastr]``: one problem, naming the table and what it is near."""
+    with pytest.raises(ScenarioError) as refused:
+        validate(with_(**{f"{key}__step": 0.002}), "my.toml")
+    assert refused.value.problems == [f"my.toml: {key}: unknown key (did you mean {near!r}?); a component table "
+                                      f"needs an fmu key"]

@@ -267,8 +267,9 @@ def validate(raw, source="<scenario>"):
     check = schema.Checker(source)
     if not isinstance(raw, dict):
         raise ScenarioError([f"{source}: must be a table, got {type(raw).__name__}"])
-    components = _components(check, raw)
-    raw = check.table(raw, "", _TOP + tuple(name for name, _ in components), required=("name", "stop_time"))
+    components, reported = _components(check, raw)
+    raw = check.table(raw, "", _TOP + tuple(name for name, _ in components) + tuple(reported),
+                      required=("name", "stop_time"))
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
         check.problem("name", f"may hold only letters, digits, '_', '.', '-', and not start with '.' or '-' "
@@ -314,22 +315,26 @@ def validate(raw, source="<scenario>"):
 
 def _components(check, raw):
     """Every top-level table that is not a key of the schema is a component, named by its key."""
-    out = []
+    out, reported = [], []
+    named = [k for k, v in raw.items() if k not in _TOP and isinstance(v, dict) and "fmu" in v]
     for key, value in raw.items():
         if key in _TOP or not isinstance(value, dict):
             continue  # an unknown non-table key is reported as an unknown key
-        close = difflib.get_close_matches(key, _TOP, n=1, cutoff=0.75)
+        # a table without fmu whose name is near a schema key or a component is a typo (a --set one too)
+        close = difflib.get_close_matches(key, _TOP + tuple(n for n in named if n != key), n=1, cutoff=0.75)
         if "fmu" not in value and close:
             check.problem(key, f"unknown key (did you mean {close[0]!r}?); a component table needs an fmu key")
+            reported.append(key)
             continue
         if not schema.NAME.fullmatch(key):
             check.problem(key, "a component's name must be a letter or '_' and then letters, digits or '_'")
+            reported.append(key)
             continue
         out.append((key, schema.component(check, value, key)))
     if not out:
         check.problem("plant", "is required: a scenario needs at least one component table, "
                                "e.g. [plant] and [controller] with fmu and step")
-    return out
+    return out, reported
 
 
 def _check_grid(check, components, start_time, stop_time, output_interval):
@@ -344,7 +349,7 @@ def _check_grid(check, components, start_time, stop_time, output_interval):
             check.problem(f"{name}.step", f"must be an integer multiple N >= 1 of {what} "
                                           f"(got ratio {step / h:.9g})")
     if output_interval is not None and not _whole(output_interval / h):
-        check.problem("output_interval", f"must be an integer multiple of {what}")
+        check.problem("output_interval", f"must be an integer multiple of {what}, got {output_interval!r} s")
     count = None if stop_time is None else (stop_time - start_time) / h
     if count is not None and count > _MAX_STEPS:
         check.problem("stop_time", f"from start_time = {start_time:g} s to {stop_time:g} s is {count:.3g} "
