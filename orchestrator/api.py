@@ -7,7 +7,12 @@ that the command line prints. Heavy modules are imported on first use.
 """
 from pathlib import Path
 
-DEFAULT_FMUS = Path("build") / "fmus"
+
+def _fmu_dir(fmu_dir):
+    """``fmu_dir``, or the default: ``build/fmus`` in a checkout, else a per-user cache."""
+    from .fmu.build import default_fmu_dir
+
+    return default_fmu_dir() if fmu_dir is None else fmu_dir
 
 
 def load(path, overrides=None):
@@ -78,7 +83,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
         Folder for ``<name>.csv``, ``<name>.json`` and (with ``figures``) the
         figures; None writes nothing.
     fmu_dir : path-like, optional
-        Where flexcosim's own FMUs are built (built there if missing); default :data:`DEFAULT_FMUS`.
+        Where flexcosim's own FMUs are built (built there if missing); default ``build/fmus`` in a checkout, else a per-user cache.
     figures : bool
         Write the figures when ``out`` is given.
 
@@ -100,7 +105,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     from .experiments import metrics, runs
 
     resolved = resolve(scenario)
-    fmu_dir = DEFAULT_FMUS if fmu_dir is None else fmu_dir
+    fmu_dir = _fmu_dir(fmu_dir)
     if out is not None:
         return runs.run(resolved, out, fmu_dir, figures)[0]
     with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
@@ -121,7 +126,7 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
     out : path-like
         Folder for one CSV and JSON per run, ``summary.csv`` and the figure.
     fmu_dir : path-like, optional
-        Where flexcosim's own FMUs are built; default :data:`DEFAULT_FMUS`.
+        Where flexcosim's own FMUs are built; default ``build/fmus`` in a checkout, else a per-user cache.
     jobs : int, optional
         Parallel worker processes: local ones (None: 1), or those of ``cluster="local"`` (None:
         one per core); not with ``scheduler``.
@@ -142,7 +147,7 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
     """
     from .experiments import sweeps
 
-    return sweeps.sweep(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, _jobs(jobs, cluster, scheduler),
+    return sweeps.sweep(scenario, out, _fmu_dir(fmu_dir), _jobs(jobs, cluster, scheduler),
                         log=lambda line: None, cluster=cluster, scheduler=scheduler)
 
 
@@ -164,7 +169,7 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
         N and the seed; default those of the ``[montecarlo]`` table. Sample i is the same
         whatever N and ``jobs``.
     fmu_dir : path-like, optional
-        Where flexcosim's own FMUs are built; default :data:`DEFAULT_FMUS`.
+        Where flexcosim's own FMUs are built; default ``build/fmus`` in a checkout, else a per-user cache.
     jobs, cluster, scheduler
         Where the runs execute, as for :func:`sweep`.
     tables : bool
@@ -182,7 +187,7 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
     """
     from .experiments import montecarlo as studies
 
-    return studies.montecarlo(scenario, out, DEFAULT_FMUS if fmu_dir is None else fmu_dir, samples, seed,
+    return studies.montecarlo(scenario, out, _fmu_dir(fmu_dir), samples, seed,
                               jobs=_jobs(jobs, cluster, scheduler), cluster=cluster, scheduler=scheduler, tables=tables,
                               log=lambda line: None)
 

@@ -5,7 +5,7 @@ import os
 import sys
 from pathlib import Path
 
-FMUS = "build/fmus"
+FMUS = "build/fmus"  # in a checkout; elsewhere a per-user cache (orchestrator.fmu.build.default_fmu_dir)
 
 
 def _resolved(args):
@@ -47,6 +47,8 @@ def _run(args):
     if resolved.scenario.montecarlo:
         print(f"flexcosim run: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
+    if args.out == "-":  # the table on stdout, for a pipe; what would be printed goes to stderr
+        return _run_to_stdout(resolved, args.fmus)
     res, m = run(resolved, args.out, args.fmus)
     for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
         print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
@@ -54,6 +56,15 @@ def _run(args):
           f"{Path(args.out) / (res.name + '.csv')}")
     for key, value in m.items():
         print(f"  {key:22s} {value}")
+    return 1 if res.diverged else 0
+
+
+def _run_to_stdout(resolved, fmu_dir):
+    from . import api
+
+    res = api.run(resolved.scenario, fmu_dir=fmu_dir, figures=False)
+    res.table.to_csv(sys.stdout, index=False)
+    print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> stdout", file=sys.stderr)
     return 1 if res.diverged else 0
 
 
@@ -165,7 +176,8 @@ def make_parser():
         if out:
             p.add_argument("--out", default=out, help=f"output folder (default: {out})")
         if name != "build":
-            p.add_argument("--fmus", default=FMUS, help=f"FMU folder, built if needed (default: {FMUS})")
+            p.add_argument("--fmus", default=None,
+                           help=f"FMU folder, built if needed (default: {FMUS} in a checkout, else a per-user cache)")
         p.set_defaults(handler=handler)
         return p
 
@@ -203,6 +215,14 @@ def make_parser():
 def main(argv=None):
     args = make_parser().parse_args(argv)
     from .errors import FlexcosimError, PostprocessError
+
+    if getattr(args, "fmus", "") is None:
+        from .fmu.build import default_fmu_dir, in_checkout
+
+        args.fmus = str(default_fmu_dir())
+        if not in_checkout():
+            print(f"flexcosim {args.command}: FMUs in {args.fmus} (a per-user cache, as this is no flexcosim "
+                  f"checkout; --fmus DIR chooses another folder)", file=sys.stderr)
 
     try:
         return args.handler(args) or 0

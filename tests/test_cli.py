@@ -3,7 +3,9 @@
 ``flexcosim`` starts the console entry in its own interpreter, once per command shape; ``in_process``
 calls the same ``cli.main`` in the test's process, for the cases that need no interpreter of their own.
 """
+import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -187,3 +189,19 @@ def test_version_and_subcommand_descriptions(capsys):
     assert done.value.code == 0 and capsys.readouterr().out.strip() == f"flexcosim {__version__}"
     for name, sub in cli.make_parser()._subparsers._group_actions[0].choices.items():
         assert sub.description and sub.description.endswith("."), name
+
+
+def test_outside_a_checkout_fmus_go_to_a_user_cache_and_the_command_says_where(tmp_path, fmu_dir):
+    """Run from another folder: nothing is built into ./build there; the FMUs go to the cache, named on stderr."""
+    cache, work = tmp_path / "cache", tmp_path / "work"
+    work.mkdir()
+    env = dict(os.environ, XDG_CACHE_HOME=str(cache))
+    shutil.copytree(fmu_dir, cache / "flexcosim" / "fmus")  # built already: the test checks where, not the build
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", C1, "--out", "-", "--set", "stop_time=0.05"],
+                          capture_output=True, text=True, cwd=work, env=env)
+    assert done.returncode == 0, done.stderr
+    assert f"FMUs in {cache / 'flexcosim' / 'fmus'} (a per-user cache" in done.stderr
+    assert not (work / "build").exists() and list(work.iterdir()) == []  # --out -: no files either
+    table = pd.read_csv(io.StringIO(done.stdout))
+    assert len(table) == 51 and table["time"].iloc[-1] == 0.05 and "plant.q_l1" in table
+    assert "paper_c1: completed; 51 rows" in done.stderr

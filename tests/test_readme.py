@@ -27,7 +27,7 @@ def test_readme_api_example_runs(fmu_dir, monkeypatch, capsys):
     begin, end = "<!-- api-example:begin -->\n```python\n", "```\n<!-- api-example:end -->"
     code = readme[readme.index(begin) + len(begin):readme.index(end)]
     monkeypatch.chdir(ROOT)
-    monkeypatch.setattr(orchestrator.api, "DEFAULT_FMUS", fmu_dir)
+    monkeypatch.setattr(orchestrator.api, "_fmu_dir", lambda given: fmu_dir if given is None else given)
     exec(compile(code, "README.md", "exec"), {})
     printed = capsys.readouterr().out.splitlines()
     assert printed[0].startswith("completed q_l2(2 s) = ") and printed[0].endswith(" rad")

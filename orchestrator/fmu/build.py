@@ -41,8 +41,44 @@ BACKEND = Path("fmi_backend.py")
 _PARSE_LOCK = threading.Lock()
 
 
+def in_checkout(folder=None):
+    """True if ``folder`` (default: the working directory) is a flexcosim source checkout.
+
+    Parameters
+    ----------
+    folder : path-like, optional
+
+    Returns
+    -------
+    bool
+        Whether it holds flexcosim's ``pyproject.toml``.
+    """
+    project = Path(folder or Path.cwd()) / "pyproject.toml"
+    try:
+        return 'name = "flexcosim"' in project.read_text()
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def default_fmu_dir():
+    """Where flexcosim's FMUs go by default: ``build/fmus`` in a checkout, else a per-user cache.
+
+    Outside a checkout, building into the working directory would leave a ``build`` folder
+    wherever a command happens to run; the cache is ``platformdirs.user_cache_dir("flexcosim")``.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    if in_checkout():
+        return DEFAULT_OUT
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("flexcosim")) / "fmus"
+
+
 def default_out(fmi=2):
-    """``build/fmus`` for FMI 2.0, ``build/fmus/fmi3`` for FMI 3.0.
+    """:func:`default_fmu_dir` for FMI 2.0, its ``fmi3`` subfolder for FMI 3.0.
 
     Parameters
     ----------
@@ -52,9 +88,8 @@ def default_out(fmi=2):
     Returns
     -------
     pathlib.Path
-        A relative path, so it lies under the current working directory.
     """
-    return DEFAULT_OUT if fmi == 2 else DEFAULT_OUT / f"fmi{fmi}"
+    return default_fmu_dir() if fmi == 2 else default_fmu_dir() / f"fmi{fmi}"
 
 # pythonfmu 0.7.0 re-executes the entry script on every fmi2Instantiate and then
 # releases a reference to the module's globals that it only borrowed
