@@ -203,7 +203,7 @@ class Exchange:
         queues = {}
         for part in self.parts.values():
             for k, (slot, _) in enumerate(part.sources):
-                link = self.links_by_target(part.name, part.inputs[k])
+                link = self._link_to(part.name, part.inputs[k])
                 if link.delay:
                     key = (slot, link.delay)
                     if key not in queues:
@@ -211,7 +211,8 @@ class Exchange:
                         self.parts[link.source].delayed.append((slot, queues[key], link.delay))
                     part.sources[k][1] = queues[key]
 
-    def links_by_target(self, target, variable):
+    def _link_to(self, target, variable):
+        """The connection that feeds ``target.variable``."""
         return next(link for link in self.links if (link.target, link.input) == (target, variable))
 
     def exchange(self, j, off, due=(), samplers=(), publishers=()):
