@@ -73,7 +73,7 @@ def override(scenario, values):
     return changed
 
 
-def run(scenario, out=None, fmu_dir=None, figures=True):
+def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png"):
     """Run one scenario as a co-simulation.
 
     Parameters
@@ -86,6 +86,8 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
         Where flexcosim's own FMUs are built (built there if missing); default ``build/fmus`` in a checkout, else a per-user cache.
     figures : bool
         Write the figures when ``out`` is given.
+    figure_format : {"png", "svg", "pdf"}
+        Their format: ``<name>_positions.<figure_format>``, ``<name>_control.<figure_format>``.
 
     Returns
     -------
@@ -107,7 +109,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True):
     resolved = resolve(scenario)
     fmu_dir = _fmu_dir(fmu_dir)
     if out is not None:
-        return runs.run(resolved, out, fmu_dir, figures)[0]
+        return runs.run(resolved, out, fmu_dir, figures, figure_format)[0]
     with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
         res = master.run(system, scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)

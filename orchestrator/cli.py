@@ -49,7 +49,7 @@ def _run(args):
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
     if args.out == "-":  # the table on stdout, for a pipe; what would be printed goes to stderr
         return _run_to_stdout(resolved, args.fmus)
-    res, m = run(resolved, args.out, args.fmus)
+    res, m = run(resolved, args.out, args.fmus, figure_format=args.figure_format)
     for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
         print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
@@ -57,6 +57,12 @@ def _run(args):
     for key, value in m.items():
         print(f"  {key:22s} {value}")
     return 1 if res.diverged else 0
+
+
+def _plot(args):
+    from .experiments.figures import plot
+
+    print(f"figure: {plot(args.result, args.signals, args.out, args.figure_format)}")
 
 
 def _run_to_stdout(resolved, fmu_dir):
@@ -159,6 +165,11 @@ def _where_arguments(p):
                    help="replace the runs of another sweep or study in --out instead of refusing")
 
 
+def _figure_format(p):
+    p.add_argument("--figure-format", choices=("png", "svg", "pdf"), default="png",
+                   help="format of the figures (default: png, 150 dpi; svg and pdf keep text as text)")
+
+
 def make_parser():
     parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
                                      "and its saturated PBCs as FMI 2.0 FMUs.")
@@ -175,7 +186,7 @@ def make_parser():
                            help="override a dotted key with a TOML value (a bare word is a string)")
         if out:
             p.add_argument("--out", default=out, help=f"output folder (default: {out})")
-        if name != "build":
+        if name not in ("build", "plot"):
             p.add_argument("--fmus", default=None,
                            help=f"FMU folder, built if needed (default: {FMUS} in a checkout, else a per-user cache)")
         p.set_defaults(handler=handler)
@@ -187,7 +198,14 @@ def make_parser():
     p.add_argument("--force", action="store_true", help="rebuild even when up to date")
     p = command("list", _list, "every FMU with every variable (causality, unit, start, description)")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables (as in the README)")
-    command("run", _run, "run one scenario: CSV, figures, metrics", scenario=True, out="out")
+    p = command("run", _run, "run one scenario: CSV, figures, metrics", scenario=True, out="out")
+    _figure_format(p)
+    p = command("plot", _plot, "plot columns of a result CSV against time, one panel per unit")
+    p.add_argument("result", help="a result <name>.csv (with its <name>.json and <name>.units.json)")
+    p.add_argument("--signals", nargs="+", default=None, metavar="SIG",
+                   help="columns to draw (default: the plant's link and motor angles, the controller's commands)")
+    p.add_argument("--out", default=None, help="figure file (default: <name>_plot.<format> beside the CSV)")
+    _figure_format(p)
     p = command("sweep", _sweep, "run a scenario's [sweep]: one CSV per run, summary.csv, figures",
                 scenario=True, out="out")
     _where_arguments(p)

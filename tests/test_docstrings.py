@@ -23,7 +23,7 @@ API_MODULES = [
     "orchestrator.experiments.study", "orchestrator.experiments.paper",
     "orchestrator.experiments.runspecs", "orchestrator.experiments.executors", "orchestrator.experiments.worker",
     "orchestrator.experiments.sampling", "orchestrator.experiments.montecarlo",
-    "orchestrator.experiments.montecarlo_stats",
+    "orchestrator.experiments.montecarlo_stats", "orchestrator.experiments.figures",
     "orchestrator.interop.export", "orchestrator.interop.crosscheck", "orchestrator.interop.osp_run",
     "fmus.sensor.encoder",
 ]

@@ -1,10 +1,23 @@
-"""PNG figures: a run's positions and control signals (as the paper's figures), sweep metrics, Monte Carlo."""
+"""Figures: a run's positions and control signals (as the paper's figures), sweep metrics, Monte Carlo.
+
+PNG by default (150 dpi); SVG and PDF keep the text as text (editable, searchable), for publication.
+"""
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+matplotlib.rcParams.update({"svg.fonttype": "none", "pdf.fonttype": 42, "ps.fonttype": 42,
+                            "legend.fontsize": 8, "svg.hashsalt": "flexcosim"})
+
 from fmus.signals import ANGLES, COMMANDS  # noqa: E402
+
+#: The figure formats :func:`save` writes.
+FORMATS = ("png", "svg", "pdf")
+#: Dots per inch of a PNG.
+DPI = 150
+#: The smallest legend font [pt].
+LEGEND_PT = 8
 
 #: The columns each run figure draws.
 POSITIONS = tuple(f"plant.{s.name}" for s in ANGLES)
@@ -17,15 +30,39 @@ def _tex(name):
     return f"${symbol}_{{{index[:-1]}_{index[-1]}}}$"
 
 
-def _save(fig, path):
+def save(fig, path, figure_format=None):
+    """Write ``fig`` to ``path`` atomically and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path-like
+    figure_format : str, optional
+        One of :data:`FORMATS`; default: the suffix of ``path``, else png.
+
+    Returns
+    -------
+    path-like
+        ``path``.
+    """
+    from pathlib import Path
+
     from ..cosim.results import _atomic_write
 
+    figure_format = figure_format or Path(path).suffix.lstrip(".").lower() or "png"
+    if figure_format not in FORMATS:
+        figure_format = "png"
+    metadata = {"Date": None} if figure_format in ("svg", "pdf") else {}  # the same figure, the same bytes
     try:
         fig.tight_layout()
-        _atomic_write(path, lambda handle: fig.savefig(handle, dpi=110, format="png"), mode="wb")
+        _atomic_write(path, lambda handle: fig.savefig(handle, dpi=DPI, format=figure_format, metadata=metadata),
+                      mode="wb")
     finally:
         plt.close(fig)
     return path
+
+
+_save = save
 
 
 def positions(results, path, q_ref=None):
@@ -35,12 +72,12 @@ def positions(results, path, q_ref=None):
     for signal, column in zip(ANGLES, POSITIONS):
         ax.plot(table["time"], table[column], label=_tex(signal.name), lw=1.2,
                 ls="-" if signal.name.startswith("q_l") else "--")
-    for value in q_ref or ():
-        ax.axhline(value, color="k", lw=0.6, ls=":")
+    for k, value in enumerate(q_ref or ()):
+        ax.axhline(value, color="k", lw=0.6, ls=":", label="set point $q^*$" if k == 0 else None)
     ax.set(xlabel="time [s]", ylabel=f"angle [{ANGLES[0].unit}]", title=f"Positions: {results.name}")
     if results.diverged:
         ax.set_title(f"Positions: {results.name} (diverged at {results.diverged_at:.3g} s)", color="C3")
-    ax.legend(ncol=4, fontsize=8)
+    ax.legend(ncol=5 if q_ref else 4, fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -52,11 +89,13 @@ def control(results, path, bounds=None):
     for i, (signal, column) in enumerate(zip(COMMANDS, CONTROL), start=1):
         ax.step(table["time"], table[column], where="post", lw=1.0,
                 label=f"$u_{i}$ ({_tex(signal.name)})")
-    for b in bounds or ():
-        ax.axhline(b, color="k", lw=0.6, ls=":")
-        ax.axhline(-b, color="k", lw=0.6, ls=":")
+    for i, b in enumerate(bounds or (), start=1):
+        colour = f"C{i - 1}"
+        ax.axhline(b, color=colour, lw=0.7, ls=":", label=f"saturation bound $\\pm\\bar u_{i}$ = ±{b:.3g} "
+                   f"{COMMANDS[0].unit}")
+        ax.axhline(-b, color=colour, lw=0.7, ls=":")
     ax.set(xlabel="time [s]", ylabel=f"current [{COMMANDS[0].unit}]", title=f"Control signals: {results.name}")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -86,7 +125,7 @@ def sweep_metrics(summary, x, metrics, path, group=None):
             ax.set_yscale("symlog", linthresh=1e-3)
         ax.grid(alpha=0.3)
     if group:
-        axes[0, 0].legend(fontsize=6, ncol=2)
+        axes[0, 0].legend(fontsize=LEGEND_PT, ncol=2)
     axes[-1, 0].set_xlabel(x)
     return _save(fig, path)
 
@@ -106,7 +145,7 @@ def hardware_study(summary, path):
             axes[1].plot(summary.loc[order, "controller.step"], error[order], **style)
     axes[0].set(yscale="log", ylabel="chatter of i_m [A/s]", title="Hardware model: friction 0.12 N m, encoders")
     axes[1].set(xscale="log", xlabel="controller step [s]", ylabel="|q_l(T) - q*| [rad]")
-    axes[0].legend(fontsize=6, ncol=2)
+    axes[0].legend(fontsize=LEGEND_PT, ncol=2)
     for ax in axes:
         ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -158,5 +197,5 @@ def scatter_grid(table, keys, metrics, path):
                 ax.set_xlabel(key.rsplit(".", 1)[-1], fontsize=7)
             if j == 0:
                 ax.set_ylabel(metric, fontsize=7)
-    axes[0, 0].legend(fontsize=6)
+    axes[0, 0].legend(fontsize=LEGEND_PT)
     return _save(fig, path)

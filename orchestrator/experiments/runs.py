@@ -5,7 +5,7 @@ from pathlib import Path
 
 from . import metrics, plots
 from ..cosim import interrupts, master, provenance, results
-from ..errors import PostprocessError
+from ..errors import FlexcosimError, PostprocessError
 from ..fmu.build import built_digest, source_digest
 from ..cosim.system import declared_set_point, open_system
 
@@ -92,12 +92,12 @@ def measure(res, resolved):
     return {}
 
 
-def _figures(res, resolved, out_dir):
+def _figures(res, resolved, out_dir, figure_format="png"):
     """The run's figures; what failed, by name (a figure of columns not recorded is left out, said in the JSON)."""
-    q_ref, failures = res.info["q_ref"], {}
-    drawings = {f"{res.name}_positions.png": (plots.POSITIONS, lambda path: plots.positions(res, path, q_ref)),
-                f"{res.name}_control.png": (plots.CONTROL,
-                                            lambda path: plots.control(res, path, resolved.saturation_bounds))}
+    q_ref, failures, fmt = res.info["q_ref"], {}, figure_format
+    drawings = {f"{res.name}_positions.{fmt}": (plots.POSITIONS, lambda path: plots.positions(res, path, q_ref)),
+                f"{res.name}_control.{fmt}": (plots.CONTROL,
+                                              lambda path: plots.control(res, path, resolved.saturation_bounds))}
     left_out = {}
     for file_name, (columns, draw) in drawings.items():
         missing = [c for c in columns if c not in res.table]
@@ -186,7 +186,7 @@ def save(res, out_dir, key, failures=None, table=True):
         raise _failed(res.name, out_dir, failures)
 
 
-def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
+def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="png"):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
     The CSV and the JSON are written as soon as the simulation ends, so that a
@@ -204,7 +204,9 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     fmu_dir : path-like
         Where flexcosim's own FMUs are built.
     figures : bool
-        Write ``<name>_positions.png`` and ``<name>_control.png``.
+        Write ``<name>_positions.<fmt>`` and ``<name>_control.<fmt>``.
+    figure_format : {"png", "svg", "pdf"}
+        The figures' format ``<fmt>``.
 
     Returns
     -------
@@ -220,6 +222,8 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
     Interrupted
         A stop signal arrived during the simulation; nothing was written.
     """
+    if figure_format not in plots.FORMATS:
+        raise FlexcosimError(f"figure format {figure_format!r}: expected one of {', '.join(plots.FORMATS)}")
     scenario = resolved.scenario
     created = not Path(out_dir).exists()
     out_dir = results.ensure_folder(out_dir)  # an unwritable folder fails here, before the simulation
@@ -236,7 +240,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True):
         results.write(res, out_dir)  # the data first
         failures = measure(res, resolved)
         if figures:
-            failures.update(_figures(res, resolved, out_dir))
+            failures.update(_figures(res, resolved, out_dir, figure_format))
         res.info["postprocess_failures"] = sorted(failures)
         results.write_meta(res, out_dir)
     if failures:
