@@ -4,7 +4,6 @@ The builder bundles this file, or :mod:`fmus.fmi3_backend`, into an FMU as
 ``fmi_backend.py``; the glue is the same for both versions.
 """
 import math
-from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Causality as Causality  # noqa: F401
 from pythonfmu import Fmi2Initial as Initial  # noqa: F401
@@ -15,21 +14,26 @@ from pythonfmu.enums import Fmi2Status as Status  # noqa: F401
 
 
 class Float(Real):
-    """A Real variable that writes its ``unit``, and its start value as the shortest exact repr."""
+    """A Real variable that writes its ``unit``, its ``min``, and its start value as the shortest exact repr."""
 
-    def __init__(self, name, unit, **kwargs):
+    def __init__(self, name, unit, minimum=None, **kwargs):
         super().__init__(name, **kwargs)
-        self.unit = unit
+        self.unit, self.minimum = unit, minimum
 
     def to_xml(self):
         node = super().to_xml()
         real = node.find("Real")
         if self.unit:
             real.set("unit", self.unit)
+        if self.minimum is not None:
+            real.set("min", repr(float(self.minimum)))
         if self.start is not None:
             real.set("start", repr(float(self.start)))
         return node
 
+
+#: The attribute of fmiModelDescription that names the FMU's build: the GUID.
+TOKEN_ATTRIBUTE = "guid"
 
 #: What a doStep returns for each severity. pythonfmu 0.7.0 turns a true result into fmi2OK and a false
 #: one into fmi2Discard; it has no way for a slave to return fmi2Warning or fmi2Error (an exception
@@ -56,19 +60,15 @@ def step_done(slave, current_time, step_size):
     return {}
 
 
-def model_description(slave, units, feedthrough, to_xml):
-    """``to_xml()`` with a ``UnitDefinitions`` element for ``units`` and the outputs' ``dependencies``.
+def model_description(slave, feedthrough, to_xml):
+    """``to_xml()`` with the outputs' ``dependencies`` (the glue adds the rest: units, DefaultExperiment...).
 
-    pythonfmu 0.7 writes neither, and an output without ``dependencies`` depends on every input.
+    pythonfmu 0.7 writes none, and an output without ``dependencies`` depends on every input.
     ``feedthrough`` maps each output name to the input names it depends on at the same instant;
     FMI 2.0 names them by their 1-based index in ModelVariables. pythonfmu writes no InitialUnknowns
     (every output is ``initial=exact``, so none is an initial unknown), so only the Outputs carry them.
     """
     root = to_xml()
-    definitions = Element("UnitDefinitions")
-    for unit in units:
-        SubElement(definitions, "Unit", attrib={"name": unit})
-    root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
     index = {v.get("name"): k for k, v in enumerate(root.find("ModelVariables"), start=1)}
     name = {k: n for n, k in index.items()}
     for unknown in root.iterfind("ModelStructure/Outputs/Unknown"):

@@ -9,8 +9,11 @@ from pythonfmu3 import Fmi3Causality as Causality  # noqa: F401
 from pythonfmu3 import Fmi3Initial as Initial  # noqa: F401
 from pythonfmu3 import Fmi3Slave as Slave  # noqa: F401
 from pythonfmu3 import Fmi3Variability as Variability  # noqa: F401
-from pythonfmu3 import Fmi3StepResult, Float64, String, Unit  # noqa: F401
+from pythonfmu3 import Fmi3StepResult, Float64, String  # noqa: F401
 from pythonfmu3.enums import Fmi3Status as Status  # noqa: F401
+
+#: The attribute of fmiModelDescription that names the FMU's build (FMI 3.0's GUID).
+TOKEN_ATTRIBUTE = "instantiationToken"
 
 #: What a doStep returns for each severity: pythonfmu3 returns the ``status`` of the result as it is.
 STEP_RESULTS = {status: Fmi3StepResult(status=status)
@@ -27,13 +30,16 @@ SETTERS = ("set_float64", "set_int32", "set_int64", "set_uint64", "set_boolean",
 
 
 class Float(Float64):
-    """A Float64 variable that writes its start value as the shortest exact repr."""
+    """A Float64 variable that writes its ``min``, and its start value as the shortest exact repr."""
 
-    def __init__(self, name, unit, **kwargs):
+    def __init__(self, name, unit, minimum=None, **kwargs):
         super().__init__(name, unit=unit or None, **kwargs)
+        self.minimum = minimum
 
     def to_xml(self):
         node = super().to_xml()
+        if self.minimum is not None:
+            node.set("min", repr(float(self.minimum)))
         if self.start is not None:
             node.set("start", repr(float(self.start)))
         return node
@@ -49,17 +55,17 @@ def step_done(slave, current_time, step_size):
     return {"time": current_time + step_size}
 
 
-def model_description(slave, units, feedthrough, to_xml):
-    """``to_xml()`` after registering ``units``, with the outputs' ``dependencies``.
+def model_description(slave, feedthrough, to_xml):
+    """``to_xml()`` with the outputs' ``dependencies`` (the glue adds the rest: units, DefaultExperiment...).
 
-    pythonfmu3 writes UnitDefinitions itself, but no ``dependencies``, and an output without them
+    No unit is registered with pythonfmu3, whose ``BaseUnit`` would declare it dimensionless: the glue
+    writes the UnitDefinitions. pythonfmu3 writes no ``dependencies``, and an output without them
     depends on every known. ``feedthrough`` maps each output name to the input names it depends on
     at the same instant; FMI 3.0 names them by value reference. Of the other knowns, no output reads
     ``time``, and fixed parameters cannot change after initialisation, so none is listed (as the
     Reference FMUs do). pythonfmu3 writes an InitialUnknown only for an output that is not
     ``initial=exact``: ours are all exact.
     """
-    slave.register_units([Unit(name) for name in units])
     root = to_xml()
     reference = {v.get("name"): int(v.get("valueReference")) for v in root.find("ModelVariables")}
     name = {vr: n for n, vr in reference.items()}

@@ -51,12 +51,14 @@ import dataclasses
 import json
 import math
 import operator
+import os
 import signal
 import threading
+from xml.etree.ElementTree import Element
 
 from . import faults
 from . import fmi_backend as fmi
-from . import runtime_state
+from . import runtime_state, units
 from .controller import interface
 from .numerics import euler_step, rk4_integrate
 from .signals import checked_feedthrough
@@ -65,6 +67,11 @@ Causality, Status = fmi.Causality, fmi.Status
 
 #: Interrupts caught by the static state (de)serializers, which have no instance: the next doStep reports them.
 _STATIC_INTERRUPTS = []
+#: The experiment a tool runs by default: the paper's, 20 s in steps of 1 ms.
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
+#: Set by the builder (orchestrator/fmu/build.py) for the run that writes the model description: the
+#: model's ``version`` (flexcosim's version) and its GUID / instantiationToken (from the sources' digest).
+VERSION_VARIABLE, TOKEN_VARIABLE = "FLEXCOSIM_MODEL_VERSION", "FLEXCOSIM_INSTANTIATION_TOKEN"
 #: Serialised in place of a state that cannot be serialised.
 _NOT_A_STATE_BLOB = json.dumps({faults.NOT_A_STATE: "serializeFMUstate could not serialize this state"}).encode()
 
@@ -104,9 +111,15 @@ class GlueSlave(fmi.Slave):
         if "time" in self.state_attributes:
             self.finite_attributes.add("time")
 
-    def declare(self, name, causality, unit, description, getter=None, start=None, setter=None):
-        """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it)."""
-        kwargs = dict(causality=causality, description=description, getter=getter)
+    def declare(self, name, causality, unit, description, getter=None, start=None, setter=None, minimum=None):
+        """Register a Real variable; outputs are ``initial=exact`` (fmpy validate wants it).
+
+        ``minimum`` is the ``min`` it declares. A unit is refused unless :data:`fmus.units.BASE_UNITS`
+        defines it (:class:`fmus.units.UnknownUnitError`).
+        """
+        if unit:
+            units.base_unit(unit)
+        kwargs = dict(causality=causality, description=description, getter=getter, minimum=minimum)
         if setter is not None:
             kwargs["setter"] = setter
         if causality == Causality.parameter:
@@ -140,7 +153,7 @@ class GlueSlave(fmi.Slave):
                     self.declare_string(f.name, f.metadata["description"], f.default)
                 else:
                     self.declare(f.name, Causality.parameter, f.metadata["unit"], f.metadata["description"],
-                                 start=f.default)
+                                 start=f.default, minimum=f.metadata.get("minimum"))
 
     def declare_signals(self, signals, causality):
         """Register signals (:class:`fmus.signals.Signal`): inputs, or the outputs of :meth:`compute_outputs`."""
@@ -387,8 +400,28 @@ class GlueSlave(fmi.Slave):
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
         inputs = [v.name for v in self.vars.values() if v.causality == Causality.input]
         feedthrough = checked_feedthrough(self.feedthrough, inputs, self._output_names)
-        return fmi.model_description(self, self._units, feedthrough,
-                                     lambda: super(GlueSlave, self).to_xml(model_options))
+        root = fmi.model_description(self, feedthrough, lambda: super(GlueSlave, self).to_xml(model_options))
+        return complete_description(root, self._units)
+
+
+def complete_description(root, declared_units):
+    """Add to the runtime's model description what both FMI versions declare the same way.
+
+    The ``UnitDefinitions`` (each unit with its SI exponents, :mod:`fmus.units`), the
+    :data:`DEFAULT_EXPERIMENT`, and, where the builder passes them, the model's ``version`` and
+    its GUID (``fmi_backend.TOKEN_ATTRIBUTE``). ``generationDateAndTime`` (optional) is dropped:
+    a rebuild of unchanged sources writes the same description.
+    """
+    after = list(root).index(root.find("CoSimulation")) + 1
+    root.insert(after, units.unit_definitions(declared_units))
+    before = next(k for k, node in enumerate(root) if node.tag in ("VendorAnnotations", "ModelVariables"))
+    root.insert(before, Element("DefaultExperiment", attrib=DEFAULT_EXPERIMENT))
+    root.attrib.pop("generationDateAndTime", None)
+    if os.environ.get(VERSION_VARIABLE):
+        root.set("version", os.environ[VERSION_VARIABLE])
+    if os.environ.get(TOKEN_VARIABLE):
+        root.set(fmi.TOKEN_ATTRIBUTE, os.environ[TOKEN_VARIABLE])
+    return root
 
 
 def _guarded_getter(name, fallback):

@@ -74,9 +74,10 @@ _D = (-12715105075 / 11282082432, 0.0, 87487479700 / 32700410799, -10690763975 /
 class Tolerances:
     """Local error tolerances of :func:`dopri5_integrate`, and the time tolerance of :func:`dopri5_hybrid`."""
 
-    rtol: float = param(1e-10, "1", "Relative tolerance of the DOPRI5 integrator")
-    atol: float = param(1e-12, "1", "Absolute tolerance of the DOPRI5 integrator")
-    event_tol: float = param(1e-12, "s", "Time tolerance of the located friction events (stick/slip switches)")
+    rtol: float = param(1e-10, "1", "Relative tolerance of the DOPRI5 integrator", minimum=0.0)
+    atol: float = param(1e-12, "1", "Absolute tolerance of the DOPRI5 integrator", minimum=0.0)
+    event_tol: float = param(1e-12, "s", "Time tolerance of the located friction events (stick/slip switches)",
+                            minimum=0.0)
 
     def __post_init__(self):
         require(self, ("rtol", "atol", "event_tol"))

@@ -23,14 +23,17 @@ class ParameterError(ValueError):
         return type(self), (str(self), self.names)
 
 
-def param(default, unit, description, robot_angle=None):
+def param(default, unit, description, robot_angle=None, minimum=None):
     """Declare a Real parameter field with its unit and description.
 
     ``robot_angle`` marks an angle of the robot itself, ``"initial"`` or ``"set point"``: the master's
-    ``divergence_limit`` bounds it.
+    ``divergence_limit`` bounds it. ``minimum`` is the lower bound the FMU declares (``min``): give it
+    (0) exactly where ``__post_init__`` checks the field with :func:`require` (> 0 or >= 0) or
+    :func:`require_whole`. FMI's ``min`` is inclusive, so for a strict > 0 it is the bound, and the
+    check still refuses 0 itself.
     """
     return dataclasses.field(default=default, metadata={"unit": unit, "description": description,
-                                                        "robot_angle": robot_angle})
+                                                        "robot_angle": robot_angle, "minimum": minimum})
 
 
 def choice(default, choices, description):

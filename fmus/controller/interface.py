@@ -20,7 +20,7 @@ class ObserverOptions:
         "rk4", ("rk4", "euler"),
         "How the controller states advance over a step: 'rk4' (the ODE with inputs held)"
         " or 'euler' (one explicit Euler update, as a digital controller)")
-    max_step: float = param(1e-3, "s", "Longest RK4 sub-step of observer_method 'rk4'")
+    max_step: float = param(1e-3, "s", "Longest RK4 sub-step of observer_method 'rk4'", minimum=0.0)
 
     def __post_init__(self):
         require_choices(self)

@@ -91,12 +91,12 @@ START = Memory(False, (0.0,) * len(ANGLES), 0.0, (0.0,) * len(ANGLES))
 class Parameters:
     """Gains and set point of the PI-PBC, and where its velocities come from."""
 
-    K_Pm1: float = param(1.0, "A.s/rad", "Motor 1 velocity gain K_Pm")
-    K_Pm2: float = param(0.5, "A.s/rad", "Motor 2 velocity gain K_Pm")
+    K_Pm1: float = param(1.0, "A.s/rad", "Motor 1 velocity gain K_Pm", minimum=0.0)
+    K_Pm2: float = param(0.5, "A.s/rad", "Motor 2 velocity gain K_Pm", minimum=0.0)
     K_Pl1: float = param(1.0, "A.s/rad", "Link 1 velocity gain K_Pl")
     K_Pl2: float = param(0.2, "A.s/rad", "Link 2 velocity gain K_Pl")
-    K_I1: float = param(3.0, "A/rad", "Motor 1 position gain K_I")
-    K_I2: float = param(1.0, "A/rad", "Motor 2 position gain K_I")
+    K_I1: float = param(3.0, "A/rad", "Motor 1 position gain K_I", minimum=0.0)
+    K_I2: float = param(1.0, "A/rad", "Motor 2 position gain K_I", minimum=0.0)
     q_ref1: float = param(-1.0, "rad", "Set point q_* of link 1", robot_angle="set point")
     q_ref2: float = param(1.0, "rad", "Set point q_* of link 2", robot_angle="set point")
     velocity_source: str = choice(
@@ -105,7 +105,8 @@ class Parameters:
         " of the angles over the last step) or 'filtered' (s/(tau_v s + 1) of the angles, exact for held"
         " inputs); the estimates are 0 until the first step")
     # about the 40 Hz cut-off of the velocity filters of Quanser's controllers (see the paper notes)
-    tau_v: float = param(0.004, "s", "Time constant tau_v of the filtered derivative, velocity_source 'filtered'")
+    tau_v: float = param(0.004, "s", "Time constant tau_v of the filtered derivative, velocity_source 'filtered'",
+                         minimum=0.0)
 
     def __post_init__(self):
         require(self, ("K_Pm1", "K_Pm2", "K_I1", "K_I2", "tau_v"))

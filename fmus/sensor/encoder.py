@@ -78,12 +78,14 @@ def _check(self):
 EncoderParameters = dataclasses.make_dataclass(
     "EncoderParameters",
     [(f"counts_{c}", float, param(QUANSER_COUNTS, "1", f"Resolution of the {c} encoder in counts per revolution,"
-                                                       " a whole number (0: ideal, no rounding)"))
+                                                       " a whole number (0: ideal, no rounding)", minimum=0.0))
      for c in CHANNELS]
-    + [(f"noise_std_{c}", float, param(0.0, "rad", f"Standard deviation of the Gaussian noise on {c} (>= 0)"))
+    + [(f"noise_std_{c}", float, param(0.0, "rad", f"Standard deviation of the Gaussian noise on {c} (>= 0)",
+                                       minimum=0.0))
        for c in CHANNELS]
     + [(f"offset_{c}", float, param(0.0, "rad", f"Constant offset added to {c}")) for c in CHANNELS]
-    + [("seed", float, param(0.0, "1", "Seed of the noise generator random.Random(seed), a whole number"))],
+    + [("seed", float, param(0.0, "1", "Seed of the noise generator random.Random(seed), a whole number",
+                                  minimum=0.0))],
     frozen=True,
     namespace={"__doc__": "Resolution, noise and offset of each channel, and the noise generator's seed.",
                "__module__": __name__, "__post_init__": _check},

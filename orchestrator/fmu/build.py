@@ -19,14 +19,17 @@ says so); an FMU built that way is rebuilt once a compiler is there.
 """
 import ast
 import hashlib
+import os
 import shutil
 import subprocess
 import sys
 import tempfile
 import threading
+import uuid
 import zipfile
 from pathlib import Path
 
+from .. import __version__
 from ..errors import FlexcosimError
 from ..registry import MODELS
 from . import binary
@@ -218,13 +221,39 @@ def digest(source_dir, model, files, fmi=2):
     ImportError
         The FMI version's runtime (pythonfmu or pythonfmu3) is not installed.
     """
-    h = hashlib.sha256(f"{model}\nFMI {fmi}\n{RUNTIMES[fmi][0]} {_runtime_version(fmi)}\n".encode())
+    h = hashlib.sha256(f"{model}\nFMI {fmi}\n{RUNTIMES[fmi][0]} {_runtime_version(fmi)}\n"
+                       f"flexcosim {__version__}\n".encode())  # the model description's version
     for source in binary.loader_sources(fmi):  # the C loader in front of the runtime's binary
         h.update(b"loader/" + source.name.encode() + b"\0" + source.read_bytes() + b"\0")
     for rel in files:
         source = Path(source_dir) / (RUNTIMES[fmi][2] if rel == BACKEND else rel)
         h.update(rel.as_posix().encode() + b"\0" + source.read_bytes() + b"\0")
     return h.hexdigest()[:16]
+
+
+def guid(key):
+    """The GUID (FMI 3.0: instantiationToken) of the FMU whose digest is ``key``: a UUID 5 of it.
+
+    Unchanged sources give the same digest, so the same GUID. Neither runtime compares the GUID a
+    host passes at instantiation with its own.
+    """
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"https://flexcosim/fmu/{key}")) + "}"
+
+
+#: The time stamp of every entry of a built FMU, so that a rebuild of unchanged sources is byte-identical.
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def _normalize(fmu):
+    """Rewrite the archive ``fmu`` with its entries sorted by name and time-stamped :data:`ZIP_TIME`."""
+    fmu = Path(fmu)
+    part = fmu.with_name(fmu.name + ".zip.part")
+    with zipfile.ZipFile(fmu) as source, zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as target:
+        for info in sorted(source.infolist(), key=lambda i: i.filename):
+            entry = zipfile.ZipInfo(info.filename, ZIP_TIME)
+            entry.external_attr, entry.compress_type = info.external_attr, zipfile.ZIP_DEFLATED
+            target.writestr(entry, source.read(info.filename))
+    part.replace(fmu)
 
 
 def _bundle(source_dir, model, fmi):
@@ -331,7 +360,9 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi, loader=None)
         dest = tmp / "out"
         command = [sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(dest),
                    "--handle-state", "--serialize-state", str(package)]
-        done = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
+        env = {**os.environ, "FLEXCOSIM_MODEL_VERSION": __version__, "FLEXCOSIM_INSTANTIATION_TOKEN": guid(key),
+               "PYTHONDONTWRITEBYTECODE": "1"}  # read by fmus.fmi_glue.complete_description
+        done = subprocess.run(command, cwd=tmp, capture_output=True, text=True, env=env)
         built = dest / f"{model}.fmu"
         if done.returncode != 0 or not built.is_file():
             raise BuildError(f"{runtime} failed to build {model}:\n{done.stderr.strip() or done.stdout.strip()}")
@@ -340,6 +371,7 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi, loader=None)
                 binary.install(built, loader, fmi)
             except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
                 raise BuildError(f"cannot put the loader into {model}.fmu: {error}") from None
+        _normalize(built)
         target = out_dir / f"{model}.fmu"
         shutil.move(str(built), str(target.with_suffix(".fmu.part")))
         target.with_suffix(".fmu.part").replace(target)
