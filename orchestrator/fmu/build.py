@@ -236,6 +236,16 @@ def guid(key):
 
     Unchanged sources give the same digest, so the same GUID. Neither runtime compares the GUID a
     host passes at instantiation with its own.
+
+    Parameters
+    ----------
+    key : str
+        The FMU's digest (:func:`digest`).
+
+    Returns
+    -------
+    str
+        ``{xxxxxxxx-xxxx-5xxx-xxxx-xxxxxxxxxxxx}``.
     """
     return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"https://flexcosim/fmu/{key}")) + "}"
 
