@@ -90,3 +90,16 @@ def test_a_bad_swept_value_fails_in_plan_before_anything_is_written(tmp_path):
         with pytest.raises(ScenarioError, match=r"sweep\.toml \[sweep run 1\]: controller\.parameters\.K_c1"):
             call(study, tmp_path / "out", tmp_path / "fmus")
     assert files(tmp_path) == []
+
+
+def test_the_sweep_figure_names_the_units_of_its_axes():
+    from orchestrator.cosim.scenario import load
+    from orchestrator.experiments import metrics
+
+    scenario = load(Path(__file__).resolve().parents[1] / "scenarios" / "hardware_study.toml")
+    assert sweeps._key_unit(scenario, "controller.step") == "s"
+    assert sweeps._key_unit(scenario, "plant.parameters.F_s1") == "N.m"
+    assert sweeps._key_unit(scenario, "encoder.parameters.noise_std_q_l1") == "rad"
+    assert sweeps._key_unit(scenario, "resolution") == ""  # a bundle axis: labels, no unit
+    assert [metrics.unit(m) for m in ("final_error_l2", "chatter_i_m1", "tv_i_m2", "iae_l1", "converging")] == \
+        ["rad", "A/s", "A", "rad.s", ""]

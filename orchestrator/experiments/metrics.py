@@ -41,6 +41,24 @@ COMMANDS = tuple(f"controller.{s.name}" for s in _COMMANDS)
 LINKS = tuple(f"plant.{s.name}" for s in ANGLES[:2])
 CONVERGING_RATIO = 0.75  # a run converges when its activity_ratio is below this
 CHATTER_WINDOW = 5.0  # [s] at the end of a run, over which chatter_i_m<i> is taken
+#: The unit of each metric, by the start of its name (the table above).
+_UNITS = (("final_error_", "rad"), ("overshoot_", "%"), ("settling_time_", "s"), ("iae_", "rad.s"),
+          ("max_abs_i_m", "A"), ("tv_i_m", "A"), ("chatter_i_m", "A/s"), ("h_zeta_max_increase", "J"),
+          ("activity_ratio", "1"))
+
+
+def unit(metric):
+    """The unit of a metric (the module's table), '' for one without (``converging``, ``diverged``).
+
+    Parameters
+    ----------
+    metric : str
+
+    Returns
+    -------
+    str
+    """
+    return next((u for prefix, u in _UNITS if metric.startswith(prefix)), "")
 
 
 def _tv(frame):

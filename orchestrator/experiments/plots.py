@@ -100,12 +100,18 @@ def control(results, path, bounds=None):
     return _save(fig, path)
 
 
-def sweep_metrics(summary, x, metrics, path, group=None):
+def sweep_metrics(summary, x, metrics, path, group=None, units=None):
     """Each metric against the swept value ``x`` (log axis), one line per value of ``group``.
 
     With two or more group keys, the colour follows the first and the line style the second
-    (the hardware study: colour per controller, style per encoder resolution).
+    (the hardware study: colour per controller, style per encoder resolution). ``units`` maps
+    ``x`` and the metrics to their units, written on the axes.
     """
+    units = units or {}
+
+    def with_unit(name):
+        return f"{name} [{units[name]}]" if units.get(name) else name
+
     fig, axes = plt.subplots(len(metrics), 1, figsize=(6.4, 2.2 * len(metrics)), sharex=True, squeeze=False)
     group = list(group or [])
     groups = summary.groupby(group) if group else [("", summary)]
@@ -118,7 +124,7 @@ def sweep_metrics(summary, x, metrics, path, group=None):
             part = part.sort_values(x)
             ax.plot(part[x], part[metric], "o", ls=style, color=colour, ms=3,
                     label=", ".join(map(str, key)) if label != "" else "")
-        ax.set_ylabel(metric, fontsize=8)
+        ax.set_ylabel(with_unit(metric), fontsize=8)
         ax.set_xscale("log")
         values = summary[metric].abs()
         if values.max() > 1e3 * max(values[values > 0].min(), 1e-12):  # blow-ups would flatten the rest
@@ -126,7 +132,7 @@ def sweep_metrics(summary, x, metrics, path, group=None):
         ax.grid(alpha=0.3)
     if group:
         axes[0, 0].legend(fontsize=LEGEND_PT, ncol=2)
-    axes[-1, 0].set_xlabel(x)
+    axes[-1, 0].set_xlabel(with_unit(x))
     return _save(fig, path)
 
 

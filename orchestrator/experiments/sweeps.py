@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import plots
+from . import metrics, plots
+from .. import registry
 from .runspecs import Planner, RunSpec, backend_for, execute, prepare, run_all  # noqa: F401 - RunSpec, execute: API
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
@@ -285,4 +286,17 @@ def _sweep_figures(scenario, summary, out_dir):
     x, others = numeric[0], [k for k in keys if k != numeric[0]]
     shown = [m for m in ("final_error_l1", "final_error_l2", "iae_l1", "tv_i_m1", "chatter_i_m1", "chatter_i_m2",
                          "h_zeta_max_increase", "activity_ratio") if m in summary]
-    plots.sweep_metrics(summary, x, shown, out_dir / f"{scenario.name}_metrics.png", group=others or None)
+    units = {m: metrics.unit(m) for m in shown}
+    units[x] = _key_unit(scenario, x)
+    plots.sweep_metrics(summary, x, shown, out_dir / f"{scenario.name}_metrics.png", group=others or None,
+                        units=units)
+
+
+def _key_unit(scenario, key):
+    """The unit of a swept dotted key: a time [s], a parameter of a registered model (its unit), else ''."""
+    if key in ("stop_time", "start_time", "output_interval") or key.endswith(".step"):
+        return "s"
+    name, _, rest = key.partition(".parameters.")
+    model = registry.model(scenario.component(name).fmu) if rest and name in scenario.names else None
+    fields = {f.name: f for cls in (model.parameter_classes if model else ()) for f in dataclasses.fields(cls)}
+    return fields[rest].metadata.get("unit", "") if rest in fields else ""
