@@ -16,6 +16,16 @@ from .instance import unit_of
 from .scenario import ScenarioError
 
 
+class _Everything:
+    """A set that holds every object (the members are all at their own points)."""
+
+    def __contains__(self, item):
+        return True
+
+
+_ALL = _Everything()
+
+
 class _Part:
     """One component in the loop: its instance, its slots, its sources, its clock."""
 
@@ -238,7 +248,8 @@ class Exchange:
         for part, k in samplers:
             self._bring(part, k * part.n, 0.0)
         fresh = off != 0.0  # off the grid, every member is read first (it was just stepped there)
-        own = {id(p) for p in due}  # the members at one of their own communication points
+        # the members at one of their own communication points: all of them on the grid without events
+        own = {id(p) for p in due} if members is not due else _ALL
         if self.jacobi:  # every input from what the components gave before this exchange
             for part in members:
                 self._read(part, id(part) in own)
@@ -263,7 +274,13 @@ class Exchange:
                         self._publish(part)
                 elif part in members and (self._set(part) or not (part.pre_read or fresh)):
                     self._read(part, id(part) in own)
-        for part in self.parts.values():  # the order of the scenario, so the first problem named is stable
+        if members is due:  # due keeps the order of the scenario, so the first problem named is stable
+            for part in due:
+                reason = self._checks[part.name](self.values[part.lo:part.hi])
+                if reason:
+                    return reason
+            return ""
+        for part in self.parts.values():  # the order of the scenario, as above
             if part in members:
                 reason = self._checks[part.name](self.values[part.lo:part.hi])
             elif any(part is s for s, _ in samplers):

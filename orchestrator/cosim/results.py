@@ -113,6 +113,26 @@ def remove_leftovers(folder):
     return removed
 
 
+#: The files of a run ``<name>``, by their endings.
+RUN_FILES = (".csv", ".units.json", ".json")
+
+
+def run_of(path):
+    """The name of the run that a file of it belongs to: ``t-001.units.json`` -> ``t-001``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+
+    Returns
+    -------
+    str
+        The file name without the first of :data:`RUN_FILES` it ends with (else without its suffix).
+    """
+    ending = next((e for e in RUN_FILES if path.name.endswith(e)), path.suffix)
+    return path.name[: len(path.name) - len(ending)] if ending else path.name
+
+
 def _atomic_write(path, write, mode="w"):
     """Write ``path`` through ``write(handle)`` into a temporary file beside it, then rename it into place."""
     path = Path(path)

@@ -18,12 +18,14 @@ from pathlib import Path
 
 import pandas as pd
 
+from fmus.parameters import describe
+
 from . import metrics, plots
 from .. import registry
 from .runspecs import Planner, RunSpec, backend_for, execute, prepare, run_all  # noqa: F401 - RunSpec, execute: API
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, ensure_folder
+from ..cosim.results import _atomic_write, ensure_folder, run_of
 from ..errors import FlexcosimError
 from ..cosim.scenario import expand, validate
 
@@ -207,9 +209,6 @@ def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
         name = old.get("name", "")
         # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json,
         # .units.json; without a readable name, the runs are those whose JSON flexcosim wrote (a spec_hash)
-        def run_of(path):
-            return path.name.removesuffix(".units.json") if path.name.endswith(".units.json") else path.stem
-
         folder_files = FOLDER_FILES + tuple(f"{name}_{figure}.png" for figure in FOLDER_FIGURES)
         stale = [p for p in Path(out_dir).iterdir() if p.name in folder_files
                  or (p.suffix in (".csv", ".json", ".png")
@@ -298,5 +297,5 @@ def _key_unit(scenario, key):
         return "s"
     name, _, rest = key.partition(".parameters.")
     model = registry.model(scenario.component(name).fmu) if rest and name in scenario.names else None
-    fields = {f.name: f for cls in (model.parameter_classes if model else ()) for f in dataclasses.fields(cls)}
-    return fields[rest].metadata.get("unit", "") if rest in fields else ""
+    units = {n: u for cls in (model.parameter_classes if model else ()) for n, _, u, _ in describe(cls)}
+    return units.get(rest, "")
