@@ -232,7 +232,7 @@ def make_parser():
 
 def main(argv=None):
     args = make_parser().parse_args(argv)
-    from .errors import FlexcosimError, PostprocessError
+    from .errors import FlexcosimError, PostprocessError, WorkerLost
 
     if getattr(args, "fmus", "") is None:
         from .fmu.build import default_fmu_dir, in_checkout
@@ -247,6 +247,9 @@ def main(argv=None):
     except PostprocessError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 3
+    except WorkerLost as error:
+        print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
+        return 4
     except FlexcosimError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ taken for a result, workers gone within 5 s, and a rerun that completes the
 sweep with exactly the summary of a clean one.
 """
 import concurrent.futures
+import concurrent.futures.process
 import json
 import os
 import signal
@@ -249,6 +250,87 @@ def test_a_signal_reaching_the_workers_of_a_sweep_comes_back_as_an_interrupt(tmp
     assert process.returncode == 128 + signal.SIGTERM, err
     assert "interrupted" in err and "Traceback" not in err
     assert group_gone(process.pid, 5)
+
+
+def _workers_of(pid):
+    """The pool's worker processes of a sweep: its children started by multiprocessing's spawn."""
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+@pytest.mark.parametrize("signum, exit_code, said", [(signal.SIGKILL, 4, "its worker process died"),
+                                                     (signal.SIGTERM, 128 + signal.SIGTERM, "interrupted")])
+def test_a_signal_to_one_worker_ends_the_sweep_and_a_rerun_resumes_exactly(tmp_path, fmu_dir, study, clean_summary,
+                                                                           signum, exit_code, said):
+    """SIGKILL to a worker is a lost worker (exit 4); SIGTERM, whether it finds it in a run or between two, an interrupt."""
+    out = tmp_path / "out"
+    process = start(*sweep_args(study, out, fmu_dir))
+    assert wait_for(lambda: len(_finished_runs(out)) >= 1, 60), "no run finished"
+    os.kill(_workers_of(process.pid)[0], signum)
+    _, err = process.communicate(timeout=20)
+    assert process.returncode == exit_code, err
+    assert said in err and "Traceback" not in err
+    assert group_gone(process.pid, 5), "workers left running"
+    assert not (out / "summary.csv").exists()
+    finished = len(_finished_runs(out))
+    rerun = subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, sweep_args(study, out, fmu_dir))],
+                           capture_output=True, text=True, cwd=ROOT)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{finished} already finished, {len(clean_summary) - finished} to run" in rerun.stdout + rerun.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(out / "summary.csv"), clean_summary)
+
+
+class _BreakingExecutor(concurrent.futures.Executor):
+    """Does the first run at once; every later one fails as in a pool whose worker died."""
+
+    def __init__(self):
+        self.submitted = 0
+
+    def submit(self, fn, *args):
+        self.submitted += 1
+        future = concurrent.futures.Future()
+        if self.submitted == 1:
+            future.set_result(fn(*args))
+        else:
+            future.set_exception(concurrent.futures.process.BrokenProcessPool("a worker died"))
+        return future
+
+
+def test_a_stop_signal_comes_before_the_broken_pool_it_caused(tmp_path, fmu_dir):
+    """A group's SIGTERM also ends a worker waiting between runs: the sweep must say interrupted, not crash."""
+    from orchestrator.cosim.interrupts import Interrupted, StopRequest
+    from orchestrator.errors import WorkerLost
+    from orchestrator.experiments import runspecs, sweeps
+
+    out = tmp_path / "out"
+    with pytest.raises(WorkerLost, match=r"run t-001: its worker process died \(BrokenProcessPool: a worker died\); "
+                                         r"the runs finished before it are kept"):
+        sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=_BreakingExecutor(), log=lambda line: None)
+    assert [p.name for p in out.glob("t-[0-9][0-9][0-9].json")] == ["t-000.json"]
+
+    stop = StopRequest()
+    stop._handle(signal.SIGTERM, None)
+    broken = _BreakingExecutor()
+    broken.submitted = 1
+    specs = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "other", fmu_dir).pending
+    with pytest.raises(Interrupted) as raised:
+        runspecs.execute(specs, broken, stop=stop)
+    assert raised.value.signum == signal.SIGTERM
+
+
+def test_a_sigterm_that_reached_a_worker_between_runs_stops_its_next_run(tmp_path, fmu_dir):
+    from orchestrator.cosim.interrupts import Interrupted
+    from orchestrator.experiments import sweeps, worker
+
+    spec = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "out", fmu_dir).pending[0]
+    worker.BETWEEN_RUNS._handle(signal.SIGTERM, None)
+    try:
+        with pytest.raises(Interrupted) as raised:
+            worker.work(spec)
+    finally:
+        worker.BETWEEN_RUNS.signum = None
+    assert raised.value.signum == signal.SIGTERM
+    assert worker.work(spec)[0].status == "completed"
 
 
 @pytest.mark.parametrize("manifest", ["[1]", "null", "{not json", '{"name": 3}'])

@@ -9,6 +9,7 @@ Sweeps (:mod:`orchestrator.experiments.sweeps`) and Monte Carlo studies
 (:mod:`orchestrator.experiments.montecarlo`) share all of this.
 """
 import concurrent.futures
+import concurrent.futures.process
 import dataclasses
 import json
 from pathlib import Path
@@ -18,7 +19,7 @@ from .runs import fmu_digests, spec_hash
 from ..cosim.results import file_digest, read, remove_leftovers
 from ..cosim.scenario import validate
 from ..cosim.system import fmu_files
-from ..errors import FlexcosimError
+from ..errors import FlexcosimError, WorkerLost
 
 #: Runs submitted ahead of those finished: what an executor holds at once, whatever the sweep's size.
 WINDOW = 256
@@ -189,8 +190,11 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         The first error a worker raised; the runs not yet started are cancelled.
     PostprocessError
         A run's metrics failed (its files are written), unless ``tolerate``.
+    WorkerLost
+        A worker process died under a run (not on a stop signal); the runs finished before are written.
     Interrupted
-        A stop signal arrived; the runs not yet started are cancelled.
+        A stop signal arrived (it comes before any error of a run it also
+        reached, :func:`_raise_for_worker`); the runs not yet started are cancelled.
     """
     todo, running, done, shared = iter(specs), {}, [], {}
 
@@ -203,7 +207,10 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
 
     def submit():
         for spec in todo:
-            running[executor.submit(worker.work, spec, blobs(spec))] = spec
+            try:
+                running[executor.submit(worker.work, spec, blobs(spec))] = spec
+            except Exception as error:  # a pool a dead worker broke refuses new runs
+                _raise_for_worker(error, stop, spec.name)
             if len(running) >= WINDOW:
                 return
 
@@ -212,8 +219,8 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         while running:
             finished, _ = concurrent.futures.wait(list(running), timeout=0.1,
                                                   return_when=concurrent.futures.FIRST_COMPLETED)
-            for future in finished:
-                done.append(_store(running.pop(future), future, tolerate))
+            for future in [f for f in running if f in finished]:  # in the order submitted
+                done.append(_store(running.pop(future), future, tolerate, stop))
                 if progress:
                     progress(done[-1])
             if finished:
@@ -229,18 +236,45 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
     return done
 
 
-def _store(spec, future, tolerate):
+def _store(spec, future, tolerate, stop=None):
     """Write a finished future's run (on the client) and give its ``(name, status, metrics)``."""
     try:
-        res, failures = future.result()
+        res, failures = _outcome(spec, future, stop)
         if tolerate and failures:
             raise FlexcosimError("; ".join(f"{what}: {why}" for what, why in failures.items()))
         runs.save(res, spec.out_dir, spec.key, failures, spec.table)
+    except WorkerLost:
+        raise  # not the run's fault, and the pool is gone: no run after it could go on
     except FlexcosimError as error:
         if not tolerate:
             raise
         return spec.name, f"failed: {_one_line(error)}", {}
     return spec.name, res.status, res.info["metrics"]
+
+
+def _outcome(spec, future, stop):
+    """A finished future's ``(results, failures)``; a stop signal comes first, a dead worker is WorkerLost."""
+    try:
+        return future.result()
+    except Exception as error:
+        _raise_for_worker(error, stop, spec.name)
+
+
+def _raise_for_worker(error, stop, name):
+    """Raise what an executor's ``error`` for run ``name`` means: a stop signal first, then a dead worker.
+
+    A signal sent to the whole process group also ends a worker waiting
+    between runs: that broken pool is part of the interrupt. A pool broken by a
+    dead worker otherwise (SIGKILL, out of memory), or a Dask task whose
+    workers kept dying (``KilledWorker``), is :class:`WorkerLost`; any other
+    error is re-raised as it is.
+    """
+    if stop:
+        stop.raise_if_set()
+    if isinstance(error, concurrent.futures.process.BrokenProcessPool) or type(error).__name__ == "KilledWorker":
+        raise WorkerLost(f"run {name}: its worker process died ({type(error).__name__}: {_one_line(error)}); "
+                         f"the runs finished before it are kept, and the same command again does the rest") from None
+    raise error
 
 
 def _one_line(error):

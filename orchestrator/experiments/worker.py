@@ -24,6 +24,7 @@ import contextlib
 import getpass
 import hashlib
 import os
+import signal
 import socket
 import tempfile
 from pathlib import Path
@@ -161,6 +162,19 @@ def local_fmus(scenario, spec, blobs):
     return paths
 
 
+#: SIGTERM to a local worker process between two runs (:func:`stop_between_runs`): raised at its next run.
+BETWEEN_RUNS = interrupts.StopRequest()
+
+
+def stop_between_runs():
+    """In a local worker process: a SIGTERM while it waits for a run stops the sweep at that run, as one during a run.
+
+    By default the signal would end the process, which its pool reports as a
+    dead worker; so it is kept, and the next :func:`work` raises it.
+    """
+    signal.signal(signal.SIGTERM, BETWEEN_RUNS._handle)
+
+
 def work(spec, blobs=None):
     """Run one spec and return its data: what a sweep's executor runs, anywhere.
 
@@ -183,11 +197,13 @@ def work(spec, blobs=None):
     FlexcosimError
         A scenario or FMU problem (as :func:`local_fmus` and :func:`orchestrator.experiments.runs.simulate`).
     Interrupted
-        A stop signal reached this worker process during the simulation.
+        A stop signal reached this worker process during the simulation, or before it (:data:`BETWEEN_RUNS`).
     """
+    BETWEEN_RUNS.raise_if_set()
     scenario = validate(spec.raw, spec.source)
     paths = local_fmus(scenario, spec, blobs or {})
     resolved = resolve(scenario)
+    BETWEEN_RUNS.raise_if_set()
     with interrupts.deferred() as stop:  # in a worker process's main thread; a thread has no signals
         res = runs.simulate(resolved, stop=stop, paths=paths)
         failures = runs.measure(res, resolved)
