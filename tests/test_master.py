@@ -177,6 +177,25 @@ def test_csv_round_trip_preserves_the_data_exactly(cosim, tmp_path):
     assert not list(tmp_path.glob("*.part"))
 
 
+@pytest.mark.parametrize("with_nan", [False, True])
+def test_the_csv_is_what_pandas_writes_byte_for_byte(with_nan):
+    """The fast writer against pandas' own: random bit patterns, subnormals, -0.0, infinities, quoted names."""
+    import io
+
+    import pandas as pd
+
+    rng = np.random.default_rng(7)
+    bits = rng.integers(0, 2**63, size=40000, dtype=np.int64).view(np.float64)
+    special = [0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, 1e16, 1e-5, 0.003,
+               0.30000000000000004, np.inf, -np.inf] + [np.nan] * with_nan
+    values = np.concatenate([bits[np.isfinite(bits)], special, rng.normal(size=999) * 1e-8])
+    table = pd.DataFrame(values[: len(values) // 4 * 4].reshape(-1, 4), columns=["time", "a,b", 'c"d', "plant.q_l1"])
+    ours, theirs = io.StringIO(), io.StringIO()
+    results._write_csv(table, ours, chunk=1000)
+    table.to_csv(theirs, index=False)
+    assert ours.getvalue() == theirs.getvalue()
+
+
 def test_explicit_connections_match_the_by_name_default(cosim):
     raw = scenario(h_c=0.002, stop=0.5)
     by_name = cosim(raw).table

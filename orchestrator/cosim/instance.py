@@ -12,6 +12,7 @@ from pathlib import Path
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+from fmpy.fmi1 import FMICallException
 from fmpy.simulation import instantiate_fmu
 
 from ..errors import FlexcosimError
@@ -23,6 +24,7 @@ class FmuError(FlexcosimError):
 
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_WARNING = 1  # the worst status that lets a call count as done (fmi2Warning, fmi3Warning)
 _FATAL = 4  # fmi2Fatal and fmi3Fatal: no further call is allowed on any instance, not even freeInstance
 
 #: The live FMI 2.0 instances by the componentEnvironment of their callbacks (see :func:`_fmi2_log`).
@@ -193,7 +195,24 @@ class FmuInstance:
             raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
         self._vr = {name: v.valueReference for name, v in self.variables.items()}
         self.fmi3 = self.description.fmiVersion.startswith("3")
-        self._do_step = self.slave.doStep
+        if self.fmi3:
+            self._do_step = self.slave.doStep
+        else:
+            native, component = self._native("fmi2DoStep"), self.slave.component
+
+            def do_step(time, step_size):
+                status = native(component, time, step_size, 1)
+                if status > _WARNING:
+                    raise FMICallException(function="fmi2DoStep", status=status)
+
+            self._do_step = do_step
+
+    def _native(self, function):
+        """``function``'s ctypes pointer, which returns its status unchecked: fmpy's wrapper costs two calls more.
+
+        Falls back to that wrapper (which raises on a failing status) if this fmpy keeps no table of its functions.
+        """
+        return getattr(self.slave, "_functions", {}).get(function) or getattr(self.slave, function)
 
     def _instantiate_fmi2(self):
         """The FMU2Slave, instantiated as fmpy's ``instantiate_fmu`` does, with callbacks that name this instance."""
@@ -293,13 +312,15 @@ class FmuInstance:
         vr = (fmi2ValueReference * len(refs))(*refs)
         value = (fmi2Real * len(refs))()
         what = fmi3_function if self.fmi3 else fmi2_function
-        fn = getattr(self.slave, what)
+        fn = self._native(what)
         args = (self.slave.component, vr, len(refs), value) + ((len(refs),) if self.fmi3 else ())
 
         def call():
             try:
-                fn(*args)
-            except Exception as error:  # fmpy raises FMICallException for a failing status
+                status = fn(*args)
+                if status > _WARNING:
+                    raise FMICallException(function=what, status=status)
+            except Exception as error:
                 raise self._failed(f"{what} of {', '.join(names)}", error) from None
 
         return call, value

@@ -7,14 +7,17 @@ A row at time t holds each recorded output as its component last gave it
 (at its latest communication point <= t) and each recorded input as last
 set on it; see :mod:`orchestrator.cosim.master`.
 """
+import csv
 import dataclasses
 import hashlib
+import io
 import json
 import math
 import os
 import secrets
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from ..errors import FlexcosimError
@@ -190,6 +193,24 @@ class _HashingWriter:
         return self.handle.write(text)
 
 
+def _write_csv(table, handle, chunk=4096):
+    """``table.to_csv(handle, index=False)``, byte for byte, about twice as fast for an all-float64 table.
+
+    Python's ``repr`` of a float is the shortest form that reads back exactly,
+    as pandas writes it; pandas writes NaN as an empty field, so a table with
+    a NaN (or a column of another type) goes through pandas itself.
+    """
+    values = table.to_numpy()
+    if values.dtype != np.float64 or np.isnan(values).any():
+        table.to_csv(handle, index=False)
+        return
+    header = io.StringIO()
+    csv.writer(header, lineterminator="\n").writerow(table.columns)  # quoted as pandas quotes names
+    handle.write(header.getvalue())
+    for start in range(0, len(values), chunk):
+        handle.write("".join(",".join(map(repr, row)) + "\n" for row in values[start:start + chunk].tolist()))
+
+
 def file_digest(path):
     """The SHA-256 of a file's bytes, as hex.
 
@@ -238,7 +259,7 @@ def write(results, folder):
 
     def write_csv(handle):
         hashing = _HashingWriter(handle)
-        results.table.to_csv(hashing, index=False)  # the shortest repr that reads back exactly: 0.003
+        _write_csv(results.table, hashing)  # the shortest repr that reads back exactly: 0.003
         results.info["csv"] = dict(rows=len(results.table), bytes=hashing.size, sha256=hashing.digest.hexdigest())
 
     units = results.table.attrs.get("units", {})

@@ -175,15 +175,27 @@ def bundle_files(source_dir, module):
         files.add(rel)
         files.update(p / "__init__.py" for p in rel.parents)
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        with _PARSE_LOCK:
-            tree = ast.parse(path.read_text(), str(path))
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level > 0:
-                base = package.split(".") if package else []
-                base = base[: len(base) - (node.level - 1)]
-                stem = base + (node.module.split(".") if node.module else [])
-                todo += [".".join(stem)] * bool(node.module) + [".".join(stem + [a.name]) for a in node.names]
+        for level, module_name, names in _relative_imports(path):
+            base = package.split(".") if package else []
+            base = base[: len(base) - (level - 1)]
+            stem = base + (module_name.split(".") if module_name else [])
+            todo += [".".join(stem)] * bool(module_name) + [".".join(stem + [a]) for a in names]
     return sorted(f for f in files if f == BACKEND or (source_dir / f).is_file())
+
+
+_IMPORTS = {}  # (path, mtime, size) -> its relative imports: a run asks for its bundles' digests several times
+
+
+def _relative_imports(path):
+    """``(level, module, names)`` of each ``from .x import y`` in a source file, parsed once per version of it."""
+    info = path.stat()
+    key = (str(path), info.st_mtime_ns, info.st_size)
+    with _PARSE_LOCK:
+        if key not in _IMPORTS:
+            tree = ast.parse(path.read_text(), str(path))
+            _IMPORTS[key] = [(node.level, node.module, [a.name for a in node.names]) for node in ast.walk(tree)
+                             if isinstance(node, ast.ImportFrom) and node.level > 0]
+        return _IMPORTS[key]
 
 
 def _runtime_version(fmi):
