@@ -208,8 +208,10 @@ def test_explicit_connections_match_the_by_name_default(cosim):
 
 
 @pytest.mark.parametrize("connections, message", [
-    ([{"from": "plant.q_l9", "to": "controller.q_l1"}], "plant.q_l9: FlexJointPlant.fmu has no such variable"),
-    ([{"from": "plant.i_m1", "to": "controller.q_l1"}], "plant.i_m1 is input, not an output"),
+    ([{"from": "plant.q_l9", "to": "controller.q_l1"}],
+     "connections[0]: plant.q_l9 -> controller.q_l1: plant.q_l9: FlexJointPlant.fmu has no such variable"),
+    ([{"from": "plant.i_m1", "to": "controller.q_l1"}], "connections[0]: plant.i_m1 -> controller.q_l1: "
+                                                        "plant.i_m1 is input, not an output"),
     ([{"from": "plant.q_l1", "to": "controller.q_l1"}], "controller input 'q_l2' is not connected"),
     ([{"from": "plant.q_l1", "to": "plant.i_m1"}], "connects plant to itself"),
 ])
@@ -217,7 +219,7 @@ def test_bad_connections_are_named(cosim, connections, message):
     from orchestrator.cosim.scenario import ScenarioError
 
     raw = dict(scenario(stop=0.1), connections=connections)
-    with pytest.raises(ScenarioError, match=message.replace(".", "\\.").replace("(", "\\(")):
+    with pytest.raises(ScenarioError, match=re.escape(message)):
         cosim(raw)
 
 

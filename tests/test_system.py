@@ -462,12 +462,13 @@ BY_NAME = [f"encoder.{c} -> controller.{c}" for c in CHANNELS]
      "test.toml: controller input 'q_m1' is connected 2 times"),
     (without(BASE, "plant.q_l2 -> encoder.q_l2_true"), "test.toml: encoder input 'q_l2_true' is not connected"),
     (without(BASE, "encoder -> controller") + BY_NAME[1:] + ["plant.tau_1 -> controller.q_l1"],
-     "test.toml: connections: plant.tau_1 -> controller.q_l1: the units differ, 'N.m' and 'rad'"),
+     "test.toml: connections[{last}]: plant.tau_1 -> controller.q_l1: the units differ, 'N.m' and 'rad'"),
 ])
 def test_bad_wiring_is_refused_naming_the_input(cosim, connections, problem):
+    """A connection's problem names its place in the list, ``{last}`` here."""
     with pytest.raises(ScenarioError) as refused:
         cosim(dict(BASE, connections=connections))
-    assert refused.value.problems == [problem]
+    assert refused.value.problems == [problem.format(last=len(connections) - 1)]
 
 
 def test_a_record_of_a_variable_that_does_not_exist_is_refused(cosim):

@@ -17,13 +17,17 @@ from .scenario import ScenarioError
 
 @dataclasses.dataclass(frozen=True)
 class Link:
-    """One connection, resolved: ``source.output -> target.input``, ``delay`` source steps late."""
+    """One connection, resolved: ``source.output -> target.input``, ``delay`` source steps late.
+
+    ``origin`` is where the scenario declares it, ``connections[i]``; None for an input taken by name.
+    """
 
     source: str
     output: str
     target: str
     input: str
     delay: int = 0
+    origin: str | None = dataclasses.field(default=None, compare=False)
 
     def __str__(self):
         late = f" (delay_steps = {self.delay})" if self.delay else ""
@@ -168,13 +172,13 @@ def links(scenario, instances):
     for i, c in enumerate(scenario.connections):
         delay = _default_delay(scenario, c.source) if c.delay_steps is None else c.delay_steps
         if c.output is not None:
-            out.append(Link(c.source, c.output, c.target, c.input, delay))
+            out.append(Link(c.source, c.output, c.target, c.input, delay, f"connections[{i}]"))
             continue
         outputs = set(instances[c.source].names("output"))
         named = [n for n in instances[c.target].names("input") if n in outputs]
         if not named:
             problems.append(f"{where}[{i}]: {c}: no input of {c.target} has the name of an output of {c.source}")
-        out += [Link(c.source, n, c.target, n, delay) for n in named]
+        out += [Link(c.source, n, c.target, n, delay, f"connections[{i}]") for n in named]
     if problems:
         raise ScenarioError(problems)
     return out
@@ -195,8 +199,9 @@ def _required_inputs(resolved, name, inst):
 
 def _check_links(resolved, instances, links):
     scenario = resolved.scenario
-    problems, where = [], f"{scenario.source}: connections"
+    problems = []
     for link in links:
+        where = f"{scenario.source}: {link.origin or 'connections (by name)'}"
         ends = ((link.source, link.output, "output"), (link.target, link.input, "input"))
         for name, variable, causality in ends:
             inst = instances[name]
