@@ -135,7 +135,7 @@ def _export(args):
     resolved = _resolved(args)
     path = (export.osp if args.format == "osp" else export.ssp)(resolved, args.out, args.fmus)
     print(f"{args.format}: {path}")
-    print(export.note(resolved.scenario))
+    print(export.note(resolved.scenario, args.format))
 
 
 def _crosscheck(args):
@@ -181,7 +181,7 @@ def make_parser():
     def command(name, handler, help, scenario=False, out=None):
         p = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
         if scenario:
-            p.add_argument("scenario", help="scenario TOML file")
+            p.add_argument("scenario", help="scenario TOML file, or an SSP 1.0 archive (.ssp)")
             p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                            help="override a dotted key with a TOML value (a bare word is a string)")
         if out:

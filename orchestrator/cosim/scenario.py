@@ -70,6 +70,7 @@ import difflib
 import itertools
 import math
 import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -437,13 +438,19 @@ def apply(raw, key, value, source="<scenario>"):
     return raw
 
 
+def _is_archive(path):
+    """An SSP archive rather than TOML: a ``.ssp`` name, or a zip file's content."""
+    return path.suffix.lower() == ".ssp" or zipfile.is_zipfile(path)
+
+
 def load(path, overrides=()):
-    """Read, override (``--set`` strings) and validate a scenario file.
+    """Read, override (``--set`` strings) and validate a scenario file or an SSP archive.
 
     Parameters
     ----------
     path : path-like
-        The scenario TOML file.
+        The scenario TOML file, or an SSP 1.0 archive
+        (:func:`orchestrator.interop.ssp_import.raw_scenario` reads it).
     overrides : iterable of str
         ``KEY=VALUE`` strings as given to ``--set`` (see :func:`parse_assignment`),
         applied in order before validation.
@@ -456,14 +463,20 @@ def load(path, overrides=()):
     Raises
     ------
     ScenarioError
-        The file is missing, unreadable or not valid TOML; an override is
+        The file is missing, unreadable or not valid TOML, an archive holds
+        what flexcosim cannot run; an override is
         malformed, sets a key below a non-table or sets a key that the
         ``[sweep]`` sets in every run; or the overridden scenario is invalid
         (every problem listed).
     """
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        if _is_archive(path):
+            from ..interop.ssp_import import raw_scenario
+
+            raw = raw_scenario(path)
+        else:
+            raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ScenarioError([f"{path}: no such scenario file"]) from None
     except (OSError, UnicodeDecodeError) as error:
