@@ -289,21 +289,33 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
     return out
 
 
-def note(scenario):
+def note(scenario, fmt="osp"):
     """What the exported system's semantics are, for the user.
 
     Parameters
     ----------
     scenario : Scenario
         The exported scenario; only its ``algorithm`` matters.
+    fmt : {"osp", "ssp"}
+        The format written.
 
     Returns
     -------
     str
-        A one-line message: a jacobi scenario is exported as it runs; a
-        gauss-seidel one runs as ``master.algorithm = 'jacobi'`` once exported.
+        A message: a jacobi scenario is exported as it runs; a gauss-seidel one
+        runs as ``master.algorithm = 'jacobi'`` once exported. For SSP, a
+        second line warns that fmpy's ``simulate_ssp`` applies none of the
+        SSD's parameter bindings, times or steps (it reads them only from its
+        arguments), so the archive does not run as the scenario there.
     """
     if scenario.algorithm == "jacobi":
-        return "the exported system runs as the scenario's jacobi master"
-    return ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
-            "master.algorithm = 'jacobi' (compare with flexcosim run --set master.algorithm=jacobi)")
+        text = "the exported system runs as the scenario's jacobi master"
+    else:
+        text = ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
+                "master.algorithm = 'jacobi' (compare with flexcosim run --set master.algorithm=jacobi)")
+    if fmt == "ssp":
+        text += ("\nwarning: fmpy's simulate_ssp ignores the SSD's parameter bindings, stop time and steps: it runs "
+                 "every FMU with its defaults unless given parameter_set (names <component>.<variable>; Real, "
+                 "Integer and Boolean only), stop_time and step_size; flexcosim run and libcosim's from_ssp_file "
+                 "apply them")
+    return text
