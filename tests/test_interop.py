@@ -226,3 +226,26 @@ def test_fmpy_simulate_ssp_differs_by_the_first_command_alone(tmp_path, fmu_dir)
     first = np.array([theirs[f"plant.{q}"][0] for q in Q])
     assert np.allclose(list(ours[[f"plant.{q}" for q in Q]].iloc[1]) - first, response, rtol=1e-12, atol=1e-16)
     assert np.abs(response).max() > 1e-6
+
+
+def test_fmpy_simulate_ssp_applies_no_parameter_binding_of_the_ssd(tmp_path, fmu_dir):
+    """fmpy reads the SSD's bindings (read_ssd) but simulate_ssp sets only its parameter_set argument: the
+    exported paper_c2 run without it is bit for bit the run with an empty set, and its commands are those of
+    the FMUs' defaults (SatPbc's are case C1), not C2's. Hence the SSP export's warning (export.note).
+    fmpy's first command comes from connectors started at 0, which here equal q(0) = 0, so it is
+    flexcosim's jacobi u_1 = g(q(t_0), x_c(t_1)) exactly (rows: fmpy's k is flexcosim's k + 1)."""
+    sets = ["master.algorithm=jacobi", "stop_time=0.01"]
+    c2 = resolve(load(SCENARIOS / "paper_c2.toml", sets))
+    archive = export.ssp(c2, tmp_path / "c2.ssp", fmu_dir)
+
+    def fmpy(**given):
+        return simulate_ssp(str(archive), stop_time=0.01, step_size=1e-3, **given)
+
+    alone, empty = fmpy(), fmpy(parameter_set=types.SimpleNamespace(parameters=[]))
+    bound = fmpy(parameter_set=_parameter_set(archive))
+    assert alone.dtype == empty.dtype and all(np.array_equal(alone[n], empty[n]) for n in alone.dtype.names)
+    ours = {name: jacobi_run(resolve(load(SCENARIOS / f"{name}.toml", sets)), fmu_dir)[U].to_numpy()[1]
+            for name in ("paper_c1", "paper_c2")}
+    assert np.abs(ours["paper_c1"] - ours["paper_c2"]).min() > 1e-3
+    for table, name in ((bound, "paper_c2"), (alone, "paper_c1")):
+        assert np.array_equal([table[column][0] for column in U], ours[name])

@@ -1,0 +1,207 @@
+"""SSP archives as scenarios: export then `flexcosim run x.ssp` is bit-identical; what cannot run is exit 2."""
+import hashlib
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+import pandas as pd
+import pytest
+from fmpy.ssp.ssd import read_ssd
+
+from orchestrator import cli
+from orchestrator.cosim.resolve import resolve
+from orchestrator.cosim.scenario import load
+from orchestrator.interop import export
+from orchestrator.interop.ssp_import import raw_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+SSD = "SystemStructure.ssd"
+D, V = f"{{{export.SSD_NS}}}", f"{{{export.SSV_NS}}}"
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path, monkeypatch):
+    """The folder that archives' FMUs are extracted into."""
+    monkeypatch.setenv("FLEXCOSIM_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@pytest.fixture(scope="module")
+def c1_archive(fmu_dir, tmp_path_factory):
+    """paper_c1 over 0.2 s, exported as SSP."""
+    resolved = resolve(load(SCENARIOS / "paper_c1.toml", ["stop_time=0.2", "master.algorithm=jacobi"]))
+    return export.ssp(resolved, tmp_path_factory.mktemp("ssp") / "c1.ssp", fmu_dir)
+
+
+def _rewrite(archive, target, change=None, drop=(), add=None):
+    """A copy of an archive: its SSD tree passed through ``change(root)``, members dropped or added."""
+    with zipfile.ZipFile(archive) as src, zipfile.ZipFile(target, "w") as dst:
+        for name in src.namelist():
+            if name in drop:
+                continue
+            data = src.read(name)
+            if name == SSD and change:
+                root = ElementTree.fromstring(data)
+                change(root)
+                data = ElementTree.tostring(root)
+            dst.writestr(name, data)
+        for name, data in (add or {}).items():
+            dst.writestr(name, data)
+    return target
+
+
+def _csv(path):
+    table = pd.read_csv(path)
+    return list(table.columns), table.to_numpy()
+
+
+@pytest.mark.parametrize("name, sets", [("paper_c1", []), ("enc_c1", ["controller.step=0.002"])])
+def test_export_then_run_the_archive_is_bit_identical(tmp_path, fmu_dir, capsys, name, sets):
+    """A gauss-seidel scenario exported as SSP runs as its jacobi master: `flexcosim run x.ssp` writes the
+    CSV that `flexcosim run x.toml --set master.algorithm=jacobi` writes, bit for bit (enc_c1: three FMUs,
+    the controller at 2 ms from its osp:StepSizeHint)."""
+    toml, archive, fmus = str(SCENARIOS / f"{name}.toml"), str(tmp_path / f"{name}.ssp"), ["--fmus", str(fmu_dir)]
+    sets = [a for s in ["stop_time=0.2", *sets] for a in ("--set", s)]
+    assert cli.main(["export", toml, *sets, "--format", "ssp", "--out", archive, *fmus]) == 0
+    printed = capsys.readouterr().out
+    assert "runs as master.algorithm = 'jacobi'" in printed and "fmpy's simulate_ssp ignores" in printed
+    assert cli.main(["run", archive, "--out", str(tmp_path / "ssp"), *fmus]) == 0
+    assert cli.main(["run", toml, *sets, "--set", "master.algorithm=jacobi", "--out", str(tmp_path / "toml"),
+                     *fmus]) == 0
+    (columns, theirs), (ours_columns, ours) = _csv(tmp_path / "ssp" / f"{name}.csv"), _csv(tmp_path / "toml" /
+                                                                                            f"{name}.csv")
+    assert columns == ours_columns and len(ours) == 201
+    assert np.array_equal(theirs, ours)
+    assert np.ptp(ours[:, columns.index("plant.q_l1")]) > 1e-3  # the robot moved
+
+
+def test_the_archive_reads_as_the_scenario_it_came_from(c1_archive, fmu_dir, cache):
+    """Its components are the archive's FMUs (foreign files, the bytes that were built), with the steps,
+    parameter values and times of the scenario; --set works on it as on a TOML file."""
+    original = resolve(load(SCENARIOS / "paper_c1.toml", ["stop_time=0.2", "master.algorithm=jacobi"]))
+    scenario = load(c1_archive, ["controller.parameters.K_c1=7.0"])
+    assert scenario.source == str(c1_archive) and scenario.names == ("plant", "controller")
+    assert (scenario.name, scenario.start_time, scenario.stop_time, scenario.algorithm) == (
+        "paper_c1", 0.0, 0.2, "jacobi")
+    for name in scenario.names:
+        path = Path(scenario.component(name).fmu)
+        built = fmu_dir / f"{original.scenario.component(name).fmu}.fmu"
+        assert path.parent.parent == cache / "ssp" and path.name == built.name
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == hashlib.sha256(built.read_bytes()).hexdigest()
+        assert scenario.component(name).step == original.scenario.component(name).step
+    expected = dict(original.component("controller").values, K_c1=7.0)
+    assert scenario.component("controller").parameters == expected
+    assert all(type(v) is type(expected[k]) for k, v in scenario.component("controller").parameters.items())
+
+
+def _to_ssv(root):
+    """The controller's inline parameter set moved into resources/controller.ssv."""
+    binding = next(c for c in root.iter(f"{D}Component") if c.get("name") == "controller").find(
+        f"{D}ParameterBindings/{D}ParameterBinding")
+    binding.remove(binding.find(f"{D}ParameterValues"))
+    binding.set("source", "resources/controller.ssv")
+
+
+def test_parameter_bindings_from_an_ssv_and_from_the_system(c1_archive, tmp_path):
+    """A binding's .ssv file reads as its inline set; a binding of the system names <component>.<variable>
+    and takes precedence over the component's own (SSP 1.0)."""
+    with zipfile.ZipFile(c1_archive) as z:
+        ssd = ElementTree.fromstring(z.read(SSD))
+    inline = next(c for c in ssd.iter(f"{D}Component") if c.get("name") == "controller").find(
+        f".//{V}ParameterSet")
+    ssv = _rewrite(c1_archive, tmp_path / "ssv.ssp", _to_ssv, add={"resources/controller.ssv":
+                                                                    ElementTree.tostring(inline)})
+    assert raw_scenario(ssv) == raw_scenario(c1_archive)
+
+    def system_binding(root):
+        system = root.find(f"{D}System")
+        bindings = ElementTree.Element(f"{D}ParameterBindings")
+        values = ElementTree.SubElement(ElementTree.SubElement(bindings, f"{D}ParameterBinding"),
+                                        f"{D}ParameterValues")
+        pset = ElementTree.SubElement(values, f"{V}ParameterSet", {"version": "1.0", "name": "system"})
+        parameter = ElementTree.SubElement(ElementTree.SubElement(pset, f"{V}Parameters"), f"{V}Parameter",
+                                           {"name": "controller.K_c1"})
+        ElementTree.SubElement(parameter, f"{V}Real", {"value": "7.5"})
+        system.insert(list(system).index(system.find(f"{D}Elements")), bindings)
+
+    system = _rewrite(c1_archive, tmp_path / "system.ssp", system_binding)
+    for archive in (ssv, system):
+        read_ssd(str(archive), validate=True)  # still SSP 1.0
+    raw = raw_scenario(system)
+    assert raw["controller"]["parameters"] == dict(raw_scenario(c1_archive)["controller"]["parameters"], K_c1=7.5)
+
+
+def _component(root, name):
+    return next(c for c in root.iter(f"{D}Component") if c.get("name") == name)
+
+
+def _add(parent_path, tag):
+    """A change that appends an element ``tag`` to the first element at ``parent_path``."""
+    return lambda root: ElementTree.SubElement(root.find(parent_path), tag)
+
+
+def _command_connector(root):
+    """The connection controller.i_m1 -> plant.i_m1 made to end at plant.i_m9, which plant does not declare."""
+    connection = next(c for c in root.iter(f"{D}Connection") if c.get("endConnector") == "i_m1")
+    connection.set("endConnector", "i_m9")
+
+
+def _declared_but_absent(root):
+    """plant.i_m1 renamed i_m9 in the SSD, connector and connection alike: the FMU has no such variable."""
+    _command_connector(root)
+    next(c for c in _component(root, "plant").iter(f"{D}Connector") if c.get("name") == "i_m1").set("name", "i_m9")
+
+
+def _unknown_parameter(root):
+    next(p for p in _component(root, "controller").iter(f"{V}Parameter") if p.get("name") == "K_c1").set(
+        "name", "K_c9")
+
+
+def _no_steps(root):
+    for parent in root.iter():
+        for annotations in parent.findall(f"{D}Annotations"):
+            parent.remove(annotations)
+
+
+BAD = [  # (id, change of the SSD, members dropped, part of the message)
+    ("no SSD", None, (SSD,), "SystemStructure.ssd: is missing"),
+    ("signal dictionaries", _add(f"{D}System", f"{D}SignalDictionaries"), (),
+     "SystemStructure.ssd: System 'paper_c1'/SignalDictionaries: flexcosim cannot run this element"),
+    ("nested system", _add(f"{D}System/{D}Elements", f"{D}System"), (),
+     "System 'paper_c1'/Elements/System: flexcosim cannot run this element"),
+    ("connection transformation", _add(f"{D}System/{D}Connections/{D}Connection", f"{D}LinearTransformation"),
+     (), "/LinearTransformation: flexcosim cannot run this element"),
+    ("parameter mapping", _add(f".//{D}ParameterBinding", f"{D}ParameterMapping"), (),
+     "/ParameterBinding[1]/ParameterMapping: flexcosim cannot run this element"),
+    ("FMU missing", None, ("resources/SatPbc.fmu",),
+     "SystemStructure.ssd: Component 'controller': source 'resources/SatPbc.fmu': the archive has no "
+     "resources/SatPbc.fmu"),
+    ("undeclared connector", _command_connector, (),
+     "SystemStructure.ssd: Connection[1] controller.i_m1 -> plant.i_m9: component 'plant' declares no connector "
+     "'i_m9'"),
+    ("variable the FMU lacks", _declared_but_absent, (),
+     "connections: controller.i_m1 -> plant.i_m9: plant.i_m9: FlexJointPlant.fmu has no such variable"),
+    ("parameter the FMU lacks", _unknown_parameter, (), "controller.parameters.K_c9:"),
+    ("no step", _no_steps, (), "plant.step: is required"),
+]
+
+
+@pytest.mark.parametrize("change, drop, message", [pytest.param(c, d, m, id=i) for i, c, d, m in BAD])
+def test_an_archive_flexcosim_cannot_run_exits_2_naming_it_and_the_element(c1_archive, tmp_path, fmu_dir, capsys,
+                                                                           change, drop, message):
+    archive = _rewrite(c1_archive, tmp_path / "bad.ssp", change, drop)
+    out = tmp_path / "out"
+    code = cli.main(["run", str(archive), "--out", str(out), "--fmus", str(fmu_dir)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert f"{archive}: " in err and message in err and "Traceback" not in err
+    assert not out.exists() or not list(out.iterdir())
+
+
+def test_a_file_named_ssp_that_is_no_zip_exits_2(tmp_path, capsys):
+    archive = tmp_path / "c1.ssp"
+    archive.write_text('name = "paper_c1"\n')
+    assert cli.main(["run", str(archive), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{archive}: not a readable SSP archive (a zip file)" in err and "Traceback" not in err
