@@ -158,6 +158,11 @@ def _unknown_parameter(root):
         "name", "K_c9")
 
 
+def _not_a_number(root):
+    next(p for p in _component(root, "controller").iter(f"{V}Parameter") if p.get("name") == "K_c1")[0].set(
+        "value", "fast")
+
+
 def _no_steps(root):
     for parent in root.iter():
         for annotations in parent.findall(f"{D}Annotations"):
@@ -175,15 +180,17 @@ BAD = [  # (id, change of the SSD, members dropped, part of the message)
     ("parameter mapping", _add(f".//{D}ParameterBinding", f"{D}ParameterMapping"), (),
      "/ParameterBinding[1]/ParameterMapping: flexcosim cannot run this element"),
     ("FMU missing", None, ("resources/SatPbc.fmu",),
-     "SystemStructure.ssd: Component 'controller': source 'resources/SatPbc.fmu': the archive has no "
-     "resources/SatPbc.fmu"),
+     ("SystemStructure.ssd: Component 'controller': source 'resources/SatPbc.fmu': the archive has no "
+      "resources/SatPbc.fmu")),
     ("undeclared connector", _command_connector, (),
-     "SystemStructure.ssd: Connection[1] controller.i_m1 -> plant.i_m9: component 'plant' declares no connector "
-     "'i_m9'"),
+     ("SystemStructure.ssd: Connection[1] controller.i_m1 -> plant.i_m9: component 'plant' declares no "
+      "connector 'i_m9'")),
     ("variable the FMU lacks", _declared_but_absent, (),
      "connections: controller.i_m1 -> plant.i_m9: plant.i_m9: FlexJointPlant.fmu has no such variable"),
     ("parameter the FMU lacks", _unknown_parameter, (), "controller.parameters.K_c9:"),
     ("no step", _no_steps, (), "plant.step: is required"),
+    ("parameter value of the wrong type", _not_a_number, (),
+     "Component 'controller'/ParameterBinding[1]/Parameter[@name='K_c1']: value 'fast' is not an ssv:Real"),
 ]
 
 

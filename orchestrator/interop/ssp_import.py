@@ -129,9 +129,12 @@ def _parameter_set(reader, element, where):
                                  f"{', '.join(_local(c)[1] for c in typed) or 'none'}")
             continue
         text = typed[0].get("value")
+        if text is None:
+            reader.problem(here, f"ssv:{kind} has no value")
+            continue
         try:
             values[name] = _VALUE[kind](text)
-        except (ValueError, KeyError, AttributeError):  # missing, or not of its type
+        except (ValueError, KeyError):
             reader.problem(here, f"value {text!r} is not an ssv:{kind}")
     return values
 
