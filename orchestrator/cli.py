@@ -132,6 +132,7 @@ def _analyze(args):
 def _export(args):
     from .interop import export
 
+    export.check_consumer(args.format, args.consumer)
     resolved = _resolved(args)
     path = (export.osp if args.format == "osp" else export.ssp)(resolved, args.out, args.fmus)
     print(f"{args.format}: {path}")
@@ -222,6 +223,9 @@ def make_parser():
                 scenario=True)
     p.add_argument("--format", choices=("osp", "ssp"), required=True)
     p.add_argument("--out", required=True, help="folder (osp) or .ssp file (ssp)")
+    p.add_argument("--for", dest="consumer", default=None, metavar="TOOL",
+                   help="the tool it is meant for (flexcosim, libcosim, fmpy): refused if that tool would not run "
+                        "it as the scenario (fmpy's simulate_ssp applies no SSD parameter)")
     command("crosscheck", _crosscheck, "write FMI cross-check bundles (FMU, _in.csv, _ref.csv, _ref.opt)",
             out="out/crosscheck")
     p = command("paper", _paper, "the paper's experiments, the step study and report.md", out="out/paper")

@@ -65,7 +65,7 @@ def test_export_then_run_the_archive_is_bit_identical(tmp_path, fmu_dir, capsys,
     sets = [a for s in ["stop_time=0.2", *sets] for a in ("--set", s)]
     assert cli.main(["export", toml, *sets, "--format", "ssp", "--out", archive, *fmus]) == 0
     printed = capsys.readouterr().out
-    assert "runs as master.algorithm = 'jacobi'" in printed and "fmpy's simulate_ssp ignores" in printed
+    assert "runs as master.algorithm = 'jacobi'" in printed and "fmpy's simulate_ssp applies none" in printed
     assert cli.main(["run", archive, "--out", str(tmp_path / "ssp"), *fmus]) == 0
     assert cli.main(["run", toml, *sets, "--set", "master.algorithm=jacobi", "--out", str(tmp_path / "toml"),
                      *fmus]) == 0
@@ -74,6 +74,26 @@ def test_export_then_run_the_archive_is_bit_identical(tmp_path, fmu_dir, capsys,
     assert columns == ours_columns and len(ours) == 201
     assert np.array_equal(theirs, ours)
     assert np.ptp(ours[:, columns.index("plant.q_l1")]) > 1e-3  # the robot moved
+
+
+@pytest.mark.parametrize("fmt, consumer, refusal", [
+    ("ssp", "fmpy", "--format ssp --for fmpy: refused, as fmpy's simulate_ssp applies none of an SSD's parameter "
+                    "bindings"),
+    ("osp", "fmpy", "--format osp --for fmpy: refused, as fmpy does not read an OSP system"),
+    ("osp", "flexcosim", "--format osp --for flexcosim: refused, as flexcosim does not read an OSP system; export "
+                         "--format ssp"),
+    ("ssp", "cosim", "--for 'cosim': unknown; expected one of flexcosim, libcosim, fmpy"),
+    ("ssp", "libcosim", None), ("osp", "libcosim", None), ("ssp", "flexcosim", None)])
+def test_an_export_for_a_tool_that_would_not_run_it_as_the_scenario_is_refused(tmp_path, fmu_dir, capsys, fmt,
+                                                                               consumer, refusal):
+    out = tmp_path / ("c2.ssp" if fmt == "ssp" else "c2")
+    code = cli.main(["export", str(SCENARIOS / "paper_c2.toml"), "--format", fmt, "--for", consumer, "--out", str(out),
+                     "--fmus", str(fmu_dir)])
+    printed = capsys.readouterr()
+    if refusal:
+        assert code == 2 and refusal in printed.err and not out.exists()
+    else:
+        assert code == 0 and out.exists()
 
 
 def test_the_archive_reads_as_the_scenario_it_came_from(c1_archive, fmu_dir, cache):
@@ -186,7 +206,7 @@ BAD = [  # (id, change of the SSD, members dropped, part of the message)
      ("SystemStructure.ssd: Connection[1] controller.i_m1 -> plant.i_m9: component 'plant' declares no "
       "connector 'i_m9'")),
     ("variable the FMU lacks", _declared_but_absent, (),
-     "connections: controller.i_m1 -> plant.i_m9: plant.i_m9: FlexJointPlant.fmu has no such variable"),
+     "connections[0]: controller.i_m1 -> plant.i_m9: plant.i_m9: FlexJointPlant.fmu has no such variable"),
     ("parameter the FMU lacks", _unknown_parameter, (), "controller.parameters.K_c9:"),
     ("no step", _no_steps, (), "plant.step: is required"),
     ("parameter value of the wrong type", _not_a_number, (),

@@ -289,6 +289,40 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
     return out
 
 
+#: The tools an export can be meant for, and the formats each runs as the scenario.
+CONSUMERS = {"flexcosim": ("ssp",), "libcosim": ("osp", "ssp"), "fmpy": ()}
+_FMPY_SSP = ("fmpy's simulate_ssp applies none of an SSD's parameter bindings, nor its stop time or steps "
+             "(it sets only its parameter_set argument, Real, Integer and Boolean values named "
+             "<component>.<variable>, and its own stop_time and step_size)")
+
+
+def check_consumer(fmt, consumer):
+    """Refuse an export for a tool that would not run it as the scenario, before anything is written.
+
+    Parameters
+    ----------
+    fmt : {"osp", "ssp"}
+        The format asked for.
+    consumer : str or None
+        A key of :data:`CONSUMERS`, or None for no particular tool (:func:`note` then warns).
+
+    Raises
+    ------
+    FlexcosimError
+        An unknown consumer, or one that cannot run ``fmt`` as the scenario: fmpy reads no SSD
+        parameters (:data:`_FMPY_SSP`) and no OSP system; flexcosim reads no OSP folder.
+    """
+    if consumer is None:
+        return
+    if consumer not in CONSUMERS:
+        raise FlexcosimError(f"--for {consumer!r}: unknown; expected one of {', '.join(CONSUMERS)}")
+    if fmt not in CONSUMERS[consumer]:
+        why = _FMPY_SSP if consumer == "fmpy" and fmt == "ssp" else f"{consumer} does not read an {fmt.upper()} system"
+        what = ("run the FMUs with fmpy.simulate_fmu, or pass the SSD's values as simulate_ssp's parameter_set"
+                if consumer == "fmpy" else f"export --format {CONSUMERS[consumer][0]}")
+        raise FlexcosimError(f"--format {fmt} --for {consumer}: refused, as {why}; {what}")
+
+
 def note(scenario, fmt="osp"):
     """What the exported system's semantics are, for the user.
 
@@ -314,8 +348,6 @@ def note(scenario, fmt="osp"):
         text = ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
                 "master.algorithm = 'jacobi' (compare with flexcosim run --set master.algorithm=jacobi)")
     if fmt == "ssp":
-        text += ("\nwarning: fmpy's simulate_ssp ignores the SSD's parameter bindings, stop time and steps: it runs "
-                 "every FMU with its defaults unless given parameter_set (names <component>.<variable>; Real, "
-                 "Integer and Boolean only), stop_time and step_size; flexcosim run and libcosim's from_ssp_file "
-                 "apply them")
+        text += (f"\nwarning: {_FMPY_SSP}, so it runs every FMU with its defaults there; flexcosim run and "
+                 f"libcosim's from_ssp_file apply them (--for fmpy refuses this export)")
     return text
