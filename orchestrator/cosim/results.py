@@ -1,4 +1,4 @@
-"""A run's results: the table, its status, and CSV and JSON files written atomically.
+"""A run's results: the table, its status, and its files (CSV or Parquet, units, JSON) written atomically.
 
 The JSON is strict (other tools parse it): a NaN or infinite value is written
 as null, and its dotted name and value are listed under ``non_finite``.
@@ -113,8 +113,11 @@ def remove_leftovers(folder):
     return removed
 
 
+#: The formats of a run's table, each the ending of its file: ``<name>.csv``, ``<name>.parquet``.
+TABLE_FORMATS = ("csv", "parquet")
+
 #: The files of a run ``<name>``, by their endings.
-RUN_FILES = (".csv", ".units.json", ".json")
+RUN_FILES = (".csv", ".parquet", ".units.json", ".json")
 
 
 def run_of(path):
@@ -178,16 +181,64 @@ def strict_json(value, path="", non_finite=None):
 
 
 class _HashingWriter:
-    """A text handle that also hashes what goes through it, so a CSV's digest costs no second pass."""
+    """A text or binary handle that also hashes what goes through it, so a table's digest costs no second pass."""
 
     def __init__(self, handle):
         self.handle, self.digest, self.size = handle, hashlib.sha256(), 0
 
-    def write(self, text):
-        data = text.encode()
-        self.digest.update(data)
-        self.size += len(data)
-        return self.handle.write(text)
+    @property
+    def closed(self):  # pyarrow asks before it writes
+        return self.handle.closed
+
+    def write(self, data):
+        raw = data.encode() if isinstance(data, str) else data
+        self.digest.update(raw)
+        self.size += len(raw)
+        return self.handle.write(data)
+
+
+def _pyarrow():
+    """pyarrow and its Parquet module, or a FlexcosimError that says how to install them."""
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise FlexcosimError("the parquet format needs pyarrow, which is not installed: pip install pyarrow "
+                             "(or pip install 'flexcosim[parquet]')") from None
+    return pyarrow, pyarrow.parquet
+
+
+def check_format(table_format):
+    """Check a table format before anything runs: a known one, whose writer is installed.
+
+    Parameters
+    ----------
+    table_format : str
+        One of :data:`TABLE_FORMATS`.
+
+    Raises
+    ------
+    FlexcosimError
+        An unknown format, or ``"parquet"`` without pyarrow installed.
+    """
+    if table_format not in TABLE_FORMATS:
+        raise FlexcosimError(f"table format {table_format!r}: expected one of {', '.join(TABLE_FORMATS)}")
+    if table_format == "parquet":
+        _pyarrow()
+
+
+def _write_csv(table, handle):
+    table.to_csv(handle, index=False)  # the shortest repr that reads back exactly: 0.003
+
+
+def _write_parquet(table, handle):
+    """The table as Parquet of float64 columns, each field's ``unit`` in its metadata."""
+    pa, pq = _pyarrow()
+    units = table.attrs.get("units", {})
+    fields = [pa.field(c, pa.float64(), metadata={"unit": units[c]} if c in units else None) for c in table]
+    # pandas.read_parquet restores DataFrame.attrs from this key
+    schema = pa.schema(fields, metadata={"PANDAS_ATTRS": json.dumps({"units": units})})
+    pq.write_table(pa.Table.from_pandas(table, schema=schema, preserve_index=False), handle)
 
 
 def file_digest(path):
@@ -208,47 +259,58 @@ def file_digest(path):
     return digest.hexdigest()
 
 
-def write(results, folder):
-    """Write ``<name>.csv`` (the table), ``<name>.units.json`` (column -> unit) and ``<name>.json``, atomically.
+def write(results, folder, table_format="csv"):
+    """Write ``<name>.<table_format>`` (the table), ``<name>.units.json`` (column -> unit) and ``<name>.json``.
 
-    ``pandas.read_json("<name>.units.json", typ="series")`` gives the units beside a
-    ``pandas.read_csv("<name>.csv")``.
+    Each file is written atomically. ``pandas.read_json("<name>.units.json",
+    typ="series")`` gives the units beside a ``pandas.read_csv("<name>.csv")``;
+    a Parquet table carries them too: each field's ``unit`` metadata, and
+    ``pandas.read_parquet("<name>.parquet").attrs["units"]``.
 
-    The JSON records the CSV's row count, size and SHA-256 (``csv``), so that
-    a CSV cut short or replaced is never taken for this run's (:func:`read`
-    with ``verify``). It is strict JSON: see the module notes.
+    The JSON records the table's row count, size and SHA-256 under its format
+    (``csv`` or ``parquet``), so that a table cut short or replaced is never
+    taken for this run's (:func:`read` with ``verify``); a table of the other
+    format left from before is removed. The JSON is strict: see the module notes.
 
     Parameters
     ----------
     results : Results
     folder : path-like
+    table_format : {"csv", "parquet"}
 
     Returns
     -------
     pathlib.Path
-        The CSV file.
+        The table's file.
 
     Raises
     ------
     FlexcosimError
-        The folder cannot be written.
+        The folder cannot be written, or the format is unknown or not installed (:func:`check_format`).
     """
+    check_format(table_format)
     folder = Path(folder)
-    csv = folder / f"{results.name}.csv"
+    path = folder / f"{results.name}.{table_format}"
 
-    def write_csv(handle):
+    def write_table(handle):
         hashing = _HashingWriter(handle)
-        results.table.to_csv(hashing, index=False)  # the shortest repr that reads back exactly: 0.003
-        results.info["csv"] = dict(rows=len(results.table), bytes=hashing.size, sha256=hashing.digest.hexdigest())
+        (_write_parquet if table_format == "parquet" else _write_csv)(results.table, hashing)
+        results.info[table_format] = dict(rows=len(results.table), bytes=hashing.size,
+                                          sha256=hashing.digest.hexdigest())
 
+    for other in TABLE_FORMATS:  # the JSON describes one table
+        results.info.pop(other, None)
     units = results.table.attrs.get("units", {})
     try:
-        _atomic_write(csv, write_csv)
+        _atomic_write(path, write_table, "wb" if table_format == "parquet" else "w")
         _atomic_write(folder / f"{results.name}.units.json", lambda h: json.dump(units, h, indent=1))
+        write_meta(results, folder)
+        for other in TABLE_FORMATS:  # a stale table beside a JSON that no longer describes it
+            if other != table_format:
+                (folder / f"{results.name}.{other}").unlink(missing_ok=True)
     except OSError as error:
         raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
-    write_meta(results, folder)
-    return csv
+    return path
 
 
 def write_meta(results, folder):
@@ -257,7 +319,7 @@ def write_meta(results, folder):
     Parameters
     ----------
     results : Results
-        Written before by :func:`write` (its ``info["csv"]`` describes the CSV).
+        Written before by :func:`write` (its ``info["csv"]`` or ``info["parquet"]`` describes the table).
     folder : path-like
 
     Returns
@@ -281,36 +343,46 @@ def write_meta(results, folder):
     return path
 
 
-def read(csv_path, verify=False):
-    """Read a CSV written by :func:`write` back into a :class:`Results`.
+def read(path, verify=False):
+    """Read a table written by :func:`write` (CSV or Parquet, by its ending) back into a :class:`Results`.
 
     Parameters
     ----------
-    csv_path : path-like
-        ``<name>.csv``; ``<name>.json`` must be beside it.
+    path : path-like
+        ``<name>.csv`` or ``<name>.parquet``; ``<name>.json`` must be beside it.
     verify : bool
-        Check first that the CSV is the one the JSON describes (size and SHA-256).
+        Check first that the table is the one the JSON describes (its format, size and SHA-256).
 
     Returns
     -------
     Results
+        ``table.attrs["units"]`` maps each column to its unit.
 
     Raises
     ------
     OSError
         A file is missing or unreadable.
     ValueError
-        The JSON is not valid, or (``verify``) the CSV is not the one it describes.
+        The file is no ``.csv`` or ``.parquet``, the JSON or the table is not valid, or
+        (``verify``) the table is not the one the JSON describes.
     KeyError
-        The JSON lacks a key that :func:`write` writes.
+        The JSON lacks a key that :func:`write` writes (``verify``: it describes no table of this format).
+    FlexcosimError
+        A Parquet table, and pyarrow is not installed.
     """
-    csv_path = Path(csv_path)
-    meta = json.loads(csv_path.with_suffix(".json").read_text())
+    path = Path(path)
+    table_format = path.suffix.removeprefix(".")
+    if table_format not in TABLE_FORMATS:
+        raise ValueError(f"{path}: not a result table (expected <name>.csv or <name>.parquet)")
+    meta = json.loads(path.with_suffix(".json").read_text())
     if verify:
-        recorded = meta["csv"]
-        if csv_path.stat().st_size != recorded["bytes"] or file_digest(csv_path) != recorded["sha256"]:
-            raise ValueError(f"{csv_path} is not the CSV that {csv_path.with_suffix('.json').name} describes")
-    table = pd.read_csv(csv_path, dtype=float)  # every column is float; one of whole numbers (plant.fault) too
+        recorded = meta[table_format]
+        if path.stat().st_size != recorded["bytes"] or file_digest(path) != recorded["sha256"]:
+            raise ValueError(f"{path} is not the table that {path.with_suffix('.json').name} describes")
+    if table_format == "parquet":
+        table = _pyarrow()[1].read_table(path).to_pandas()
+    else:  # every column is float; one of whole numbers (plant.fault) too
+        table = pd.read_csv(path, dtype=float)
     table.attrs["units"] = meta.get("units", {})
     info = {k: v for k, v in meta.items()
             if k not in ("name", "status", "diverged", "diverged_at", "reason", "wall_time", "rows", "non_finite")}
