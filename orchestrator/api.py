@@ -73,21 +73,23 @@ def override(scenario, values):
     return changed
 
 
-def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png"):
+def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", table_format="csv"):
     """Run one scenario as a co-simulation.
 
     Parameters
     ----------
     scenario : Scenario
     out : path-like, optional
-        Folder for ``<name>.csv``, ``<name>.json`` and (with ``figures``) the
-        figures; None writes nothing.
+        Folder for the table, ``<name>.units.json``, ``<name>.json`` and (with
+        ``figures``) the figures; None writes nothing.
     fmu_dir : path-like, optional
         Where flexcosim's own FMUs are built (built there if missing); default ``build/fmus`` in a checkout, else a per-user cache.
     figures : bool
         Write the figures when ``out`` is given.
     figure_format : {"png", "svg", "pdf"}
         Their format: ``<name>_positions.<figure_format>``, ``<name>_control.<figure_format>``.
+    table_format : {"csv", "parquet"}
+        The table's file in ``out``: ``<name>.csv``, or ``<name>.parquet`` (pyarrow, units in its metadata).
 
     Returns
     -------
@@ -109,7 +111,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png"):
     resolved = resolve(scenario)
     fmu_dir = _fmu_dir(fmu_dir)
     if out is not None:
-        return runs.run(resolved, out, fmu_dir, figures, figure_format)[0]
+        return runs.run(resolved, out, fmu_dir, figures, figure_format, table_format)[0]
     with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
         res = master.run(system, scenario, stop)
         res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
@@ -118,7 +120,7 @@ def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png"):
     return res
 
 
-def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
+def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, table_format="csv"):
     """Run every point of a scenario's ``[sweep]``, resuming finished runs.
 
     Parameters
@@ -126,7 +128,7 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
     scenario : Scenario
         A scenario with a ``[sweep]`` table.
     out : path-like
-        Folder for one CSV and JSON per run, ``summary.csv`` and the figure.
+        Folder for one table and JSON per run, ``summary.csv`` and the figure.
     fmu_dir : path-like, optional
         Where flexcosim's own FMUs are built; default ``build/fmus`` in a checkout, else a per-user cache.
     jobs : int, optional
@@ -136,6 +138,8 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
         ``"local"``: run on a Dask ``LocalCluster`` started for the sweep.
     scheduler : str, optional
         Run on the Dask cluster whose scheduler is at this address, e.g. ``"tcp://10.0.0.5:8786"``.
+    table_format : {"csv", "parquet"}
+        Each run's table: ``<run>.csv`` or ``<run>.parquet``.
 
     Returns
     -------
@@ -150,7 +154,7 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None):
     from .experiments import sweeps
 
     return sweeps.sweep(scenario, out, _fmu_dir(fmu_dir), _jobs(jobs, cluster, scheduler),
-                        log=lambda line: None, cluster=cluster, scheduler=scheduler)
+                        log=lambda line: None, cluster=cluster, scheduler=scheduler, table_format=table_format)
 
 
 def _jobs(jobs, cluster, scheduler):
@@ -158,7 +162,7 @@ def _jobs(jobs, cluster, scheduler):
 
 
 def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, cluster=None, scheduler=None,
-               tables=False):
+               tables=False, table_format="csv"):
     """Sample a scenario's ``[montecarlo]`` distributions and run every sample, resuming finished ones.
 
     Parameters
@@ -176,6 +180,8 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
         Where the runs execute, as for :func:`sweep`.
     tables : bool
         Keep each sample's table (``<run>.csv``) as well as its metrics.
+    table_format : {"csv", "parquet"}
+        The tables' format with ``tables``: ``<run>.csv`` or ``<run>.parquet``.
 
     Returns
     -------
@@ -191,7 +197,7 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
 
     return studies.montecarlo(scenario, out, _fmu_dir(fmu_dir), samples, seed,
                               jobs=_jobs(jobs, cluster, scheduler), cluster=cluster, scheduler=scheduler, tables=tables,
-                              log=lambda line: None)
+                              log=lambda line: None, table_format=table_format)
 
 
 def analyze(scenario, scan=True):

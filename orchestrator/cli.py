@@ -39,6 +39,11 @@ def _list(args):
 def _run(args):
     from .experiments.runs import run
 
+    if args.out == "-" and args.format != "csv":
+        from .errors import FlexcosimError
+
+        raise FlexcosimError(f"--out - writes the table to stdout as CSV; --format {args.format} needs a folder "
+                             f"(--out DIR)")
     resolved = _resolved(args)
     if resolved.scenario.sweep:
         keys = ", ".join(k for k, _ in resolved.scenario.sweep)
@@ -49,11 +54,11 @@ def _run(args):
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
     if args.out == "-":  # the table on stdout, for a pipe; what would be printed goes to stderr
         return _run_to_stdout(resolved, args.fmus)
-    res, m = run(resolved, args.out, args.fmus, figure_format=args.figure_format)
+    res, m = run(resolved, args.out, args.fmus, figure_format=args.figure_format, table_format=args.format)
     for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
         print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
-          f"{Path(args.out) / (res.name + '.csv')}")
+          f"{Path(args.out) / f'{res.name}.{args.format}'}")
     for key, value in m.items():
         print(f"  {key:22s} {value}")
     return 1 if res.diverged else 0
@@ -86,7 +91,7 @@ def _sweep(args):
     if scenario.montecarlo:
         print(f"flexcosim sweep: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
-    summary = sweep(scenario, args.out, args.fmus, replace=args.replace, **_where(args))
+    summary = sweep(scenario, args.out, args.fmus, replace=args.replace, table_format=args.format, **_where(args))
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
 
 
@@ -94,7 +99,7 @@ def _montecarlo(args):
     from .experiments.montecarlo import montecarlo
 
     study = montecarlo(_resolved(args).scenario, args.out, args.fmus, samples=args.samples, seed=args.seed,
-                       replace=args.replace, tables=args.tables, **_where(args))
+                       replace=args.replace, tables=args.tables, table_format=args.format, **_where(args))
     print(f"montecarlo: {Path(args.out) / 'montecarlo.csv'} ({study.describe()}); "
           f"statistics: {Path(args.out) / 'montecarlo.json'}")
 
@@ -170,6 +175,11 @@ def _figure_format(p):
                    help="format of the figures (default: png, 150 dpi; svg and pdf keep text as text)")
 
 
+def _table_format(p, which="each run's table"):
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv",
+                   help=f"format of {which}: csv (default) or parquet (needs pyarrow; the units in its metadata)")
+
+
 def make_parser():
     parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
                                      "and its saturated PBCs as FMI 2.0 FMUs.")
@@ -198,17 +208,21 @@ def make_parser():
     p.add_argument("--force", action="store_true", help="rebuild even when up to date")
     p = command("list", _list, "every FMU with every variable (causality, unit, start, description)")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables (as in the README)")
-    p = command("run", _run, "run one scenario: CSV, figures, metrics", scenario=True, out="out")
+    p = command("run", _run, "run one scenario: table (CSV or Parquet), figures, metrics", scenario=True,
+                out="out")
     _figure_format(p)
+    _table_format(p, "the table")
     p = command("plot", _plot, "plot columns of a result CSV against time, one panel per unit")
-    p.add_argument("result", help="a result <name>.csv (with its <name>.json and <name>.units.json)")
+    p.add_argument("result", help="a result <name>.csv or <name>.parquet (with its <name>.json and "
+                   "<name>.units.json)")
     p.add_argument("--signals", nargs="+", default=None, metavar="SIG",
                    help="columns to draw (default: the plant's link and motor angles, the controller's commands)")
     p.add_argument("--out", default=None, help="figure file (default: <name>_plot.<format> beside the CSV)")
     _figure_format(p)
-    p = command("sweep", _sweep, "run a scenario's [sweep]: one CSV per run, summary.csv, figures",
+    p = command("sweep", _sweep, "run a scenario's [sweep]: one table per run, summary.csv, figures",
                 scenario=True, out="out")
     _where_arguments(p)
+    _table_format(p)
     p = command("montecarlo", _montecarlo, "sample a scenario's [montecarlo] distributions: montecarlo.csv, "
                 "statistics, figures", scenario=True, out="out")
     p.add_argument("--samples", type=int, default=None, metavar="N",
@@ -216,6 +230,7 @@ def make_parser():
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: seed in [montecarlo])")
     p.add_argument("--tables", action="store_true", help="keep each sample's table (<run>.csv), not only its metrics")
     _where_arguments(p)
+    _table_format(p, "the tables of --tables")
     p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
     p.add_argument("--json", action="store_true", help="print JSON")
     p = command("export", _export, "export the system as an OSP folder (libcosim) or an SSP 1.0 archive",

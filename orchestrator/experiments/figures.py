@@ -1,6 +1,7 @@
 """A figure of an existing result (``flexcosim plot``): chosen columns against time, one panel per unit.
 
-Each panel's axis names its quantity and unit, read from ``<name>.units.json``
+The result is ``<name>.csv`` or ``<name>.parquet``. Each panel's axis names its
+quantity and unit, read from ``<name>.units.json``
 (else the ``units`` of ``<name>.json``); a column of no known unit gets a panel
 labelled "(unit unknown)", never a guessed unit.
 """
@@ -61,7 +62,7 @@ def read_units(csv_path):
     Parameters
     ----------
     csv_path : path-like
-        ``<name>.csv``.
+        The result's table, ``<name>.csv`` or ``<name>.parquet``.
 
     Returns
     -------
@@ -71,7 +72,7 @@ def read_units(csv_path):
     Raises
     ------
     FlexcosimError
-        The CSV is missing, or is no flexcosim result (neither sidecar nor JSON beside it, or unreadable).
+        The table is missing, or is no flexcosim result (neither sidecar nor JSON beside it, or unreadable).
     """
     csv_path = Path(csv_path)
     if not csv_path.is_file():
@@ -79,7 +80,8 @@ def read_units(csv_path):
     sidecar, meta = csv_path.with_suffix(".units.json"), csv_path.with_suffix(".json")
     if not meta.is_file():
         raise FlexcosimError(f"{csv_path}: not a flexcosim result ({meta.name} is missing beside it; "
-                             f"flexcosim run writes <name>.csv with <name>.json and <name>.units.json)")
+                             f"flexcosim run writes <name>.csv or <name>.parquet with <name>.json and "
+                             f"<name>.units.json)")
     try:
         if sidecar.is_file():
             units = json.loads(sidecar.read_text())
@@ -119,11 +121,11 @@ def plot(csv_path, signals=None, out=None, figure_format="png"):
     Parameters
     ----------
     csv_path : path-like
-        A ``<name>.csv`` written by :func:`orchestrator.cosim.results.write`.
+        A ``<name>.csv`` or ``<name>.parquet`` written by :func:`orchestrator.cosim.results.write`.
     signals : list of str, optional
         The columns to draw; default :func:`default_signals`.
     out : path-like, optional
-        The figure file; default ``<name>_plot.<figure_format>`` beside the CSV.
+        The figure file; default ``<name>_plot.<figure_format>`` beside the table.
     figure_format : {"png", "svg", "pdf"}
 
     Returns
@@ -134,7 +136,8 @@ def plot(csv_path, signals=None, out=None, figure_format="png"):
     Raises
     ------
     FlexcosimError
-        A missing file, a CSV that is no flexcosim result, an unknown signal or format; nothing is written.
+        A missing file, a table that is no flexcosim result (or a Parquet one without pyarrow), an unknown
+        signal or format; nothing is written.
     """
     from ..cosim import results
 

@@ -13,9 +13,10 @@ and run again by the next rerun).
 Files in the output folder:
 
 - ``<run>.json`` per simulated sample: its status, metrics and key (with
-  ``tables``, also ``<run>.csv``). A rerun redoes exactly the samples whose
-  files do not carry their key (:class:`~orchestrator.experiments.runspecs.Planner`),
-  and rejected samples are found again by resolution.
+  ``tables``, also ``<run>.csv``, or ``<run>.parquet`` with ``table_format="parquet"``).
+  A rerun redoes exactly the samples whose files do not carry their key
+  (:class:`~orchestrator.experiments.runspecs.Planner`), and rejected samples
+  are found again by resolution.
 - ``montecarlo.csv``: a row per sample: ``sample``, ``run``, the sampled
   values, ``outcome``, ``status``, the metrics (empty for a rejected sample).
 - ``montecarlo.json``: the settings, the counts per outcome, the probability
@@ -44,9 +45,9 @@ from .runspecs import Planner, backend_for, prepare, run_all
 from .sweeps import claim_folder
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, strict_json
+from ..cosim.results import _atomic_write, check_format, strict_json
 from ..cosim.scenario import ScenarioError, apply, validate
-from ..errors import PostprocessError
+from ..errors import FlexcosimError, PostprocessError
 
 TABLE, STATISTICS = "montecarlo.csv", "montecarlo.json"
 _CHUNK = 1024  # samples drawn at once
@@ -178,7 +179,7 @@ def check(scenario, samples=None, seed=None):
     return samples, seed
 
 
-def plan(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, tables=False):
+def plan(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, tables=False, table_format="csv"):
     """Draw every sample, reject those outside the models' conditions, find those finished; write nothing.
 
     Parameters
@@ -192,7 +193,9 @@ def plan(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, table
     samples, seed : int, optional
         N and the seed; default those of the table.
     tables : bool
-        The runs keep their tables (a run is finished only with its CSV).
+        The runs keep their tables (a run is finished only with its table).
+    table_format : {"csv", "parquet"}
+        The format of the tables.
 
     Returns
     -------
@@ -204,7 +207,7 @@ def plan(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, table
         As :func:`check`.
     """
     samples, seed = check(scenario, samples, seed)
-    planner, drawn = Planner(out_dir, fmu_dir, tables), []
+    planner, drawn = Planner(out_dir, fmu_dir, tables, table_format), []
     for start in range(0, samples, _CHUNK):
         for index, values in enumerate(sampling.draw(scenario.montecarlo, seed, start, min(samples, start + _CHUNK)),
                                        start):
@@ -245,7 +248,7 @@ class Study:
 
 
 def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, jobs=None, cluster=None,
-               scheduler=None, executor=None, replace=False, tables=False, log=print):
+               scheduler=None, executor=None, replace=False, tables=False, log=print, table_format="csv"):
     """Run a Monte Carlo study: sample, run what is not finished, write the table, statistics and figures.
 
     Parameters
@@ -266,6 +269,8 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
         Keep each run's table (``<run>.csv``); by default only its JSON (status, metrics).
     log : callable
         Told how many samples there are, finished, rejected and to run.
+    table_format : {"csv", "parquet"}
+        The format of the tables kept (``"parquet"`` needs ``tables``); ``montecarlo.csv`` is CSV whatever it is.
 
     Returns
     -------
@@ -274,21 +279,26 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
     Raises
     ------
     FlexcosimError
-        Bad input (exit 2), before anything is written.
+        Bad input (exit 2), before anything is written: also a format other than CSV without ``tables``.
     PostprocessError
         A figure failed; the table and the statistics are written.
     Interrupted
         A stop signal; the finished runs are kept, nothing else is written.
     """
-    planned = plan(scenario, out_dir, fmu_dir, samples, seed, tables)
+    check_format(table_format)
+    if table_format != "csv" and not tables:  # it would write nothing in that format
+        raise FlexcosimError(f"table format {table_format!r}: a study keeps the samples' tables only with --tables "
+                             f"(tables=True)")
+    planned = plan(scenario, out_dir, fmu_dir, samples, seed, tables, table_format)
     where = (jobs, cluster, scheduler, executor)
     with interrupts.deferred() as stop, contextlib.ExitStack() as stack:
         first = next((s for s in planned.samples if not s.rejected), None)
         specs = [planned.spec(first)] if first else []
         backend = stack.enter_context(backend_for(planned.pending, specs, *where))
         stop.raise_if_set()
-        if claim_folder(scenario, out_dir, replace, log, raw=planned.identity):
-            planned = plan(scenario, out_dir, fmu_dir, samples, seed, tables)  # the other files are gone
+        kept = table_format if tables else None  # a study without tables fits a folder of either format
+        if claim_folder(scenario, out_dir, replace, log, raw=planned.identity, table_format=kept):
+            planned = plan(scenario, out_dir, fmu_dir, samples, seed, tables, table_format)  # the others are gone
             if planned.pending and backend.executor is None:
                 backend = stack.enter_context(backend_for(planned.pending, specs, *where))
         prepare(out_dir, [_resolved(scenario, first.index, first.values).scenario] if first else [], fmu_dir)

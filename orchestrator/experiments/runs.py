@@ -1,4 +1,4 @@
-"""One scenario run end to end (CSV, metrics, plots) and the key that identifies it (sweeps: sweeps.py)."""
+"""One scenario run end to end (table, metrics, plots) and the key that identifies it (sweeps: sweeps.py)."""
 import hashlib
 import json
 from pathlib import Path
@@ -152,7 +152,7 @@ def simulate(resolved, fmu_dir="build/fmus", stop=None, paths=None):
     return res
 
 
-def save(res, out_dir, key, failures=None, table=True):
+def save(res, out_dir, key, failures=None, table=True, table_format="csv"):
     """Write a run simulated elsewhere (a sweep's worker) as :func:`run` writes its own, atomically.
 
     Parameters
@@ -166,7 +166,9 @@ def save(res, out_dir, key, failures=None, table=True):
     failures : dict, optional
         What failed after the simulation, by name (:func:`measure`); recorded, then raised.
     table : bool
-        Write ``<name>.csv`` and then ``<name>.json``; False writes the JSON only (status and metrics).
+        Write the table and then ``<name>.json``; False writes the JSON only (status and metrics).
+    table_format : {"csv", "parquet"}
+        The table's format: ``<name>.csv`` or ``<name>.parquet``.
 
     Raises
     ------
@@ -179,17 +181,17 @@ def save(res, out_dir, key, failures=None, table=True):
     res.info["spec_hash"] = key
     res.info["postprocess_failures"] = sorted(failures)
     if table:
-        results.write(res, out_dir)
+        results.write(res, out_dir, table_format)
     else:
         results.write_meta(res, out_dir)
     if failures:
         raise _failed(res.name, out_dir, failures)
 
 
-def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="png"):
+def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="png", table_format="csv"):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
-    The CSV and the JSON are written as soon as the simulation ends, so that a
+    The table and the JSON are written as soon as the simulation ends, so that a
     metric or a figure that fails afterwards loses nothing; the JSON is then
     rewritten with the metrics and what failed. SIGINT and SIGTERM stop the
     simulation between samples, and nothing is written then; one that comes
@@ -200,13 +202,15 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
     resolved : Resolved
         The scenario with its parameters resolved (:func:`orchestrator.cosim.resolve.resolve`).
     out_dir : path-like
-        Folder for ``<name>.csv``, ``<name>.json`` and the figures (created if missing).
+        Folder for the table, ``<name>.units.json``, ``<name>.json`` and the figures (created if missing).
     fmu_dir : path-like
         Where flexcosim's own FMUs are built.
     figures : bool
         Write ``<name>_positions.<fmt>`` and ``<name>_control.<fmt>``.
     figure_format : {"png", "svg", "pdf"}
         The figures' format ``<fmt>``.
+    table_format : {"csv", "parquet"}
+        The table's format: ``<name>.csv`` or ``<name>.parquet`` (:func:`orchestrator.cosim.results.write`).
 
     Returns
     -------
@@ -224,6 +228,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
     """
     if figure_format not in plots.FORMATS:
         raise FlexcosimError(f"figure format {figure_format!r}: expected one of {', '.join(plots.FORMATS)}")
+    results.check_format(table_format)
     scenario = resolved.scenario
     created = not Path(out_dir).exists()
     out_dir = results.ensure_folder(out_dir)  # an unwritable folder fails here, before the simulation
@@ -237,7 +242,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
                 out_dir.rmdir()  # bad input leaves no trace
             raise
         res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
-        results.write(res, out_dir)  # the data first
+        results.write(res, out_dir, table_format)  # the data first
         failures = measure(res, resolved)
         if figures:
             failures.update(_figures(res, resolved, out_dir, figure_format))

@@ -49,7 +49,9 @@ class RunSpec:
     shipped : tuple of tuple
         ``(component, sha256, path on the client)`` of each foreign ``.fmu``: its bytes go with the run.
     table : bool
-        Keep the run's table (``<name>.csv``); False keeps its JSON (status, metrics) only.
+        Keep the run's table; False keeps its JSON (status, metrics) only.
+    table_format : str
+        The table's format: ``"csv"`` (``<name>.csv``) or ``"parquet"`` (``<name>.parquet``).
     """
 
     name: str
@@ -62,6 +64,7 @@ class RunSpec:
     digests: tuple = ()
     shipped: tuple = ()
     table: bool = True
+    table_format: str = "csv"
 
 
 class Planner:
@@ -73,11 +76,13 @@ class Planner:
         The output folder and the FMU folder (made absolute).
     table : bool
         The specs' ``table``.
+    table_format : str
+        The specs' ``table_format``.
     """
 
-    def __init__(self, out_dir, fmu_dir, table=True):
+    def __init__(self, out_dir, fmu_dir, table=True, table_format="csv"):
         self.out_dir, self.fmu_dir = Path(out_dir).absolute(), Path(fmu_dir).absolute()
-        self.table, self._digests, self._shas = table, {}, {}
+        self.table, self.table_format, self._digests, self._shas = table, table_format, {}, {}
 
     def spec(self, resolved, values):
         """The spec of one resolved run.
@@ -106,7 +111,7 @@ class Planner:
         shipped = tuple((name, self._sha(path), str(path)) for name, path in zip(point.names, fmus)
                         if point.component(name).fmu.endswith(".fmu"))
         return RunSpec(point.name, values, point.raw, point.source, str(self.out_dir), str(self.fmu_dir),
-                       spec_hash(point, self.fmu_dir, digests), digests, shipped, self.table)
+                       spec_hash(point, self.fmu_dir, digests), digests, shipped, self.table, self.table_format)
 
     def _sha(self, path):
         if path not in self._shas:  # a missing file is reported when the sweep checks its FMUs
@@ -126,13 +131,13 @@ class Planner:
         Returns
         -------
         tuple or None
-            With a table, the CSV must be the one the JSON describes, and the metrics are
-            recomputed from it; without, they are read from the JSON.
+            With a table, the table of the spec's format must be the one the JSON describes,
+            and the metrics are recomputed from it; without, they are read from the JSON.
         """
-        return _finished(resolved, self.out_dir, spec.key, spec.table)
+        return _finished(resolved, self.out_dir, spec.key, spec.table, spec.table_format)
 
 
-def _finished(resolved, out_dir, key, table=True):
+def _finished(resolved, out_dir, key, table=True, table_format="csv"):
     """``(status, metrics)`` of the run's files if they carry ``key``, metrics recomputed; else None."""
     meta = Path(out_dir) / f"{resolved.scenario.name}.json"
     try:
@@ -144,7 +149,7 @@ def _finished(resolved, out_dir, key, table=True):
             found.update((k.removeprefix("metrics."), float(v)) for k, v in data["non_finite"].items()
                          if k.startswith("metrics."))
             return data["status"], found
-        res = read(meta.with_suffix(".csv"), verify=True)  # a CSV cut short or replaced is not finished
+        res = read(meta.with_suffix(f".{table_format}"), verify=True)  # one cut short or replaced is not finished
         return res.status, metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     except (OSError, ValueError, KeyError, AttributeError, TypeError):  # anything else than our own files
         return None
@@ -242,7 +247,7 @@ def _store(spec, future, tolerate, stop=None):
         res, failures = _outcome(spec, future, stop)
         if tolerate and failures:
             raise FlexcosimError("; ".join(f"{what}: {why}" for what, why in failures.items()))
-        runs.save(res, spec.out_dir, spec.key, failures, spec.table)
+        runs.save(res, spec.out_dir, spec.key, failures, spec.table, spec.table_format)
     except WorkerLost:
         raise  # not the run's fault, and the pool is gone: no run after it could go on
     except FlexcosimError as error:

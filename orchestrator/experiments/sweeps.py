@@ -5,7 +5,7 @@
 (threads, spawned processes, a Dask client's ``get_executor()``); each worker
 gets plain values (and the bytes of any foreign FMU), writes nothing, and
 returns the run's data (:mod:`orchestrator.experiments.worker`); the client
-writes each run's CSV and JSON as its result arrives. :func:`summarize`
+writes each run's table (CSV or Parquet) and JSON as its result arrives. :func:`summarize`
 writes ``summary.csv`` and the sweep figure. :func:`sweep` chains the three
 on a backend of :mod:`orchestrator.experiments.executors` (local processes
 by default, or a Dask cluster) with a progress bar.
@@ -25,7 +25,7 @@ from .. import registry
 from .runspecs import Planner, RunSpec, backend_for, execute, prepare, run_all  # noqa: F401 - RunSpec, execute: API
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, ensure_folder, run_of
+from ..cosim.results import _atomic_write, check_format, ensure_folder, run_of
 from ..errors import FlexcosimError
 from ..cosim.scenario import expand, validate
 
@@ -53,7 +53,7 @@ class Plan:
         return tuple(s for s in self.specs if s.name not in self.finished)
 
 
-def plan(scenario, out_dir, fmu_dir="build/fmus"):
+def plan(scenario, out_dir, fmu_dir="build/fmus", table_format="csv"):
     """Expand and check a sweep, and find the runs already finished; write nothing.
 
     Parameters
@@ -64,12 +64,15 @@ def plan(scenario, out_dir, fmu_dir="build/fmus"):
         The sweep's output folder (it need not exist).
     fmu_dir : path-like
         Where flexcosim's own FMUs are built (they need not be built yet).
+    table_format : {"csv", "parquet"}
+        The format of the runs' tables.
 
     Returns
     -------
     Plan
-        A run is finished when its ``<name>.json`` carries the run's key; its
-        metrics are then recomputed from ``<name>.csv``.
+        A run is finished when its ``<name>.json`` carries the run's key and
+        describes its table (``<name>.csv`` or ``<name>.parquet``); its metrics
+        are then recomputed from that table.
 
     Raises
     ------
@@ -79,7 +82,7 @@ def plan(scenario, out_dir, fmu_dir="build/fmus"):
         The FMU sources are incomplete or the FMI runtime is missing.
     """
     points = [(values, resolve(point)) for values, point in expand(scenario)]  # every run checked first
-    planner = Planner(out_dir, fmu_dir)
+    planner = Planner(out_dir, fmu_dir, table_format=table_format)
     specs, finished = [], {}
     for values, resolved in points:
         spec = planner.spec(resolved, values)
@@ -155,13 +158,13 @@ FOLDER_FILES = ("summary.csv", "montecarlo.csv", "montecarlo.json")
 FOLDER_FIGURES = ("metrics", "histograms", "scatter")  # <name>_<figure>.png
 
 
-def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
+def claim_folder(scenario, out_dir, replace=False, log=print, raw=None, table_format="csv"):
     """Make ``out_dir`` the folder of this sweep: check what it was made from, and record it.
 
     ``sweep.json`` records the raw scenario (``--set`` values included) that
-    a sweep folder holds the runs of. A rerun with other settings would mix
-    two sweeps beside one ``summary.csv``, so it is refused, unless
-    ``replace`` removes the other sweep's files first.
+    a sweep folder holds the runs of, and the format of their tables. A rerun
+    with other settings would mix two sweeps beside one ``summary.csv``, so it
+    is refused, unless ``replace`` removes the other sweep's files first.
 
     Parameters
     ----------
@@ -175,6 +178,9 @@ def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
         Told when files are replaced.
     raw : dict, optional
         What identifies the folder's runs, if not ``scenario.raw`` (a Monte Carlo study: its seed).
+    table_format : {"csv", "parquet"} or None
+        The format of the runs' tables, recorded as ``format``; another one is refused as other
+        settings are. None: the runs keep no tables (a Monte Carlo study without them), so any format goes.
 
     Returns
     -------
@@ -190,41 +196,64 @@ def claim_folder(scenario, out_dir, replace=False, log=print, raw=None):
     manifest = Path(out_dir) / MANIFEST
     raw = scenario.raw if raw is None else raw
     identity = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    old = _read_manifest(manifest)
+    before = None if old is None else old.get("format", "csv")  # a folder made before the choice holds CSV
+    other_format = table_format is not None and before not in (None, table_format)
+    replaced = old is not None and (old.get("identity") != identity or other_format)
+    if replaced:
+        if not replace:
+            other = f"sweep {old['name']!r}" if old["name"] else "another sweep"
+            why = _why(old, raw, identity, table_format if other_format else None)
+            raise FlexcosimError(f"{out_dir} holds the runs of {other} made with other settings ({why}); run into "
+                                 f"a new folder with --out NEW_DIR, or replace this one with --replace")
+        name = old.get("name", "")
+        log(f"{scenario.name}: replaced {_remove_sweep(out_dir, name)} files of sweep {name!r} in {out_dir}")
+    recorded = before if table_format is None and not replaced else table_format  # no tables: the folder's stay
+    if old is None or replaced or recorded != before:
+        record = dict(name=scenario.name, identity=identity, format=recorded, source=scenario.source, raw=raw)
+        _atomic_write(manifest, lambda h: json.dump(record, h, indent=2, default=str))
+    return replaced
+
+
+def _read_manifest(manifest):
+    """A folder's ``sweep.json``: None if there is none; one that matches no sweep if it is unreadable."""
     try:
         old = json.loads(manifest.read_text())
         if not (isinstance(old, dict) and isinstance(old.get("name"), str)):
             raise ValueError("not a sweep.json")
     except FileNotFoundError:
-        old = None
+        return None
     except (OSError, ValueError):
-        old = {"name": "", "identity": "unreadable"}
-    if old is not None and old.get("identity") != identity:
-        why = (f"they differ in {', '.join(_differences(old['raw'], raw))}"
-               if isinstance(old.get("raw"), dict) else "its sweep.json cannot be read")
-        if not replace:
-            other = f"sweep {old['name']!r}" if old["name"] else "another sweep"
-            raise FlexcosimError(f"{out_dir} holds the runs of {other} made with other settings "
-                                 f"({why}); run into a new folder with --out NEW_DIR, "
-                                 f"or replace this one with --replace")
-        name = old.get("name", "")
-        # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv, .json,
-        # .units.json; without a readable name, the runs are those whose JSON flexcosim wrote (a spec_hash)
-        folder_files = FOLDER_FILES + tuple(f"{name}_{figure}.png" for figure in FOLDER_FIGURES)
-        stale = [p for p in Path(out_dir).iterdir() if p.name in folder_files
-                 or (p.suffix in (".csv", ".json", ".png")
-                     and ((name and (run_of(p) == name or run_of(p).startswith(f"{name}-")))
-                          or (not name and _is_run(p.with_name(f"{run_of(p)}.json")))))]
-        for path in stale:
-            path.unlink()
-        log(f"{scenario.name}: replaced {len(stale)} files of sweep {name!r} in {out_dir}")
-    if old is None or old.get("identity") != identity:
-        record = dict(name=scenario.name, identity=identity, source=scenario.source, raw=raw)
-        _atomic_write(manifest, lambda h: json.dump(record, h, indent=2, default=str))
-    return old is not None and old.get("identity") != identity
+        return {"name": "", "identity": "unreadable"}
+    return old
+
+
+def _why(old, raw, identity, table_format):
+    """How a folder's sweep differs from this one: its dotted keys, and ``table_format`` if that is new."""
+    if not isinstance(old.get("raw"), dict):
+        return "its sweep.json cannot be read"
+    differ = _differences(old["raw"], raw) if old.get("identity") != identity else []
+    if table_format:
+        differ.append(f"format ({old.get('format', 'csv')}, now {table_format})")
+    return f"they differ in {', '.join(differ)}"
+
+
+def _remove_sweep(out_dir, name):
+    """Remove the files of sweep ``name`` from ``out_dir`` (its runs', summary's and figures'); how many."""
+    # its runs are <name>-<i> (a scenario without [sweep] runs as <name>), their files <run>.csv or .parquet,
+    # .json, .units.json; without a readable name, the runs are those whose JSON flexcosim wrote (a spec_hash)
+    folder_files = FOLDER_FILES + tuple(f"{name}_{figure}.png" for figure in FOLDER_FIGURES)
+    stale = [p for p in Path(out_dir).iterdir() if p.name in folder_files
+             or (p.suffix in (".csv", ".parquet", ".json", ".png")
+                 and ((name and (run_of(p) == name or run_of(p).startswith(f"{name}-")))
+                      or (not name and _is_run(p.with_name(f"{run_of(p)}.json")))))]
+    for path in stale:
+        path.unlink()
+    return len(stale)
 
 
 def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executor=None, replace=False,
-          cluster=None, scheduler=None):
+          cluster=None, scheduler=None, table_format="csv"):
     """Run every point of a scenario's sweep, skipping finished ones; write ``summary.csv``.
 
     Parameters
@@ -232,7 +261,7 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
     scenario : Scenario
         A validated scenario with a ``[sweep]``.
     out_dir : path-like
-        Folder for every run's CSV and JSON, ``summary.csv`` and ``<name>_metrics.png``.
+        Folder for every run's table and JSON, ``summary.csv`` and ``<name>_metrics.png``.
     fmu_dir : path-like
         Where flexcosim's own FMUs are built (built here if missing or stale).
     jobs : int, optional
@@ -247,6 +276,8 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
         ``"local"``: run on a Dask ``LocalCluster`` started for this sweep.
     scheduler : str, optional
         Run on the Dask cluster of the scheduler at this address.
+    table_format : {"csv", "parquet"}
+        The format of each run's table (``summary.csv`` is CSV whatever it is).
 
     Returns
     -------
@@ -258,13 +289,14 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
     FlexcosimError
         A scenario, FMU, output-folder or cluster problem, before any run starts; or a run's error.
     """
-    planned = plan(scenario, out_dir, fmu_dir)  # pure: a bad value fails here, before anything is written
+    check_format(table_format)
+    planned = plan(scenario, out_dir, fmu_dir, table_format)  # pure: a bad value fails here, before anything is written
     where = (jobs, cluster, scheduler, executor)
     with interrupts.deferred() as stop, contextlib.ExitStack() as stack:
         backend = stack.enter_context(backend_for(planned.pending, planned.specs, *where))
         stop.raise_if_set()
-        if claim_folder(scenario, out_dir, replace, log):
-            planned = plan(scenario, out_dir, fmu_dir)  # the other sweep's runs are gone
+        if claim_folder(scenario, out_dir, replace, log, table_format=table_format):
+            planned = plan(scenario, out_dir, fmu_dir, table_format)  # the other sweep's runs are gone
             if planned.pending and backend.executor is None:
                 backend = stack.enter_context(backend_for(planned.pending, planned.specs, *where))
         prepare(out_dir, [validate(s.raw, s.source) for s in planned.specs], fmu_dir)
