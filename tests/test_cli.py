@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -205,3 +206,46 @@ def test_outside_a_checkout_fmus_go_to_a_user_cache_and_the_command_says_where(t
     table = pd.read_csv(io.StringIO(done.stdout))
     assert len(table) == 51 and table["time"].iloc[-1] == 0.05 and "plant.q_l1" in table
     assert "paper_c1: completed; 51 rows" in done.stderr
+
+
+def test_a_parquet_run_reads_back_bit_identical_to_the_csv_run_with_its_units(in_process, tmp_path, fmu_dir):
+    import pyarrow.parquet as pq
+
+    args = ("run", C1, "--out", tmp_path, "--fmus", fmu_dir, "--set", "stop_time=0.2")
+    assert in_process(*args).returncode == 0
+    csv = results.read(tmp_path / "paper_c1.csv", verify=True)
+    done = in_process(*args, "--format", "parquet")
+    assert done.returncode == 0, done.stderr
+    assert f"-> {tmp_path / 'paper_c1.parquet'}" in done.stdout
+    assert not (tmp_path / "paper_c1.csv").exists()  # the JSON describes the Parquet table now, not a stale CSV
+    path = tmp_path / "paper_c1.parquet"
+    back = results.read(path, verify=True)
+    assert list(back.table.columns) == list(csv.table.columns) and len(back.table) == 201
+    assert np.array_equal(back.table.to_numpy().view(np.uint64), csv.table.to_numpy().view(np.uint64))
+    meta = json.loads((tmp_path / "paper_c1.json").read_text())
+    assert "csv" not in meta and meta["parquet"] == dict(rows=201, bytes=path.stat().st_size,
+                                                         sha256=results.file_digest(path))
+    sidecar = json.loads((tmp_path / "paper_c1.units.json").read_text())
+    schema = pq.read_schema(path)
+    assert {f.name: f.metadata[b"unit"].decode() for f in schema} == sidecar
+    assert pd.read_parquet(path).attrs["units"] == sidecar == back.table.attrs["units"] == csv.table.attrs["units"]
+    assert sidecar["plant.q_l1"] == "rad" and sidecar["controller.i_m1"] == "A"
+
+
+def test_parquet_to_stdout_is_refused(in_process, tmp_path, fmu_dir):
+    done = in_process("run", C1, "--out", "-", "--format", "parquet", "--fmus", fmu_dir, "--set", "stop_time=0.2")
+    assert done.returncode == 2 and done.stdout == ""
+    assert "--out - writes the table to stdout as CSV; --format parquet needs a folder (--out DIR)" in done.stderr
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_parquet_without_pyarrow_is_a_clear_error_before_anything_runs(in_process, tmp_path, fmu_dir, monkeypatch,
+                                                                       command):
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # `import pyarrow` raises ImportError
+    scenario = ROOT / "scenarios" / ("paper_c1.toml" if command == "run" else "step_study.toml")
+    done = in_process(command, scenario, "--out", tmp_path / "out", "--format", "parquet", "--fmus", fmu_dir,
+                      "--set", "stop_time=0.2")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert ("error: the parquet format needs pyarrow, which is not installed: pip install pyarrow (or pip install "
+            "'flexcosim[parquet]')") in done.stderr
+    assert not (tmp_path / "out").exists()

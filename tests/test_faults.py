@@ -185,6 +185,47 @@ def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, c
     assert {json.loads(p.read_text())["delay_steps"] for p in out.glob("t-[0-9][0-9][0-9].json")} == {1}
 
 
+def test_a_truncated_or_foreign_parquet_is_not_taken_as_finished(tmp_path, fmu_dir):
+    from orchestrator.experiments import sweeps
+
+    study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
+    clean = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
+    assert sorted(p.name for p in out.glob("t-*.*")) == [f"t-00{i}.{e}" for i in (0, 1)
+                                                         for e in ("json", "parquet", "units.json")]
+    resumed = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
+    assert log[-1] == "t: 2 runs, 2 already finished, 0 to run"
+    pd.testing.assert_frame_equal(resumed, clean)
+    data = (out / "t-000.parquet").read_bytes()
+    (out / "t-000.parquet").write_bytes(data[: len(data) // 2])  # cut short outside flexcosim
+    (out / "t-001.parquet").write_bytes(data)  # another run's table under this run's name
+    again = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
+    assert log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    pd.testing.assert_frame_equal(again, clean)
+
+
+def test_a_rerun_in_the_other_table_format_is_refused_or_replaces(tmp_path, fmu_dir):
+    from orchestrator.errors import FlexcosimError
+    from orchestrator.experiments import sweeps
+
+    study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["format"] == "csv"
+    del manifest["format"]  # a folder made before the format was recorded holds CSV
+    (out / "sweep.json").write_text(json.dumps(manifest))
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
+    assert log[-1] == "t: 2 runs, 2 already finished, 0 to run"
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(FlexcosimError, match=r"holds the runs of sweep 't' made with other settings \(they differ "
+                                             r"in format \(csv, now parquet\)\); run into a new folder"):
+        sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet", replace=True)
+    assert log[-2] == f"t: replaced 8 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    assert not list(out.glob("t-*.csv")) and len(list(out.glob("t-*.parquet"))) == 2
+    assert json.loads((out / "sweep.json").read_text())["format"] == "parquet"
+
+
 def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu_dir):
     import tempfile
 

@@ -249,3 +249,23 @@ def test_a_local_dask_cluster_gives_the_same_table(tmp_path, fmu_dir):
                                     log=lambda line: None, **kwargs)
     assert (tmp_path / "pool" / "montecarlo.csv").read_bytes() == (tmp_path / "cluster" / "montecarlo.csv").read_bytes()
     assert runs["pool"].statistics == runs["cluster"].statistics
+
+
+def test_tables_in_parquet_need_tables_and_a_folder_of_that_format(tmp_path, fmu_dir):
+    from orchestrator.errors import FlexcosimError
+
+    table, out = {"plant.parameters.D_m1": {"normal": [8.435, 0.8435]}}, tmp_path / "out"
+    run = dict(samples=2, seed=1, executor=THREADS, log=lambda line: None)
+    with pytest.raises(FlexcosimError, match="table format 'parquet': a study keeps the samples' tables only with "
+                                             r"--tables \(tables=True\)"):
+        mc.montecarlo(study(tmp_path, table), out, fmu_dir, table_format="parquet", **run)
+    assert not out.exists()
+    metrics_only = mc.montecarlo(study(tmp_path, table), out, fmu_dir, **run)
+    assert json.loads((out / "sweep.json").read_text())["format"] is None  # no tables: any format may follow
+    kept = mc.montecarlo(study(tmp_path, table), out, fmu_dir, tables=True, table_format="parquet", **run)
+    assert sorted(p.name for p in out.glob("*.parquet")) == ["t-00000.parquet", "t-00001.parquet"]
+    pd.testing.assert_frame_equal(kept.table, metrics_only.table)
+    assert json.loads((out / "sweep.json").read_text())["format"] == "parquet"
+    mc.montecarlo(study(tmp_path, table), out, fmu_dir, **run)  # metrics only again: the tables stay
+    with pytest.raises(FlexcosimError, match=r"they differ in format \(parquet, now csv\)"):
+        mc.montecarlo(study(tmp_path, table), out, fmu_dir, tables=True, **run)

@@ -85,6 +85,27 @@ def test_plot_takes_the_units_of_the_json_without_the_sidecar(run_copy, capsys):
     assert {"angle [rad]", "current [A]"} <= set(svg_text(out))
 
 
+def test_plot_reads_a_parquet_result_as_its_csv(run_copy, capsys):
+    from orchestrator.cosim import results
+
+    results.write(results.read(run_copy / "paper_c1.csv"), run_copy, "parquet")  # beside it, the CSV removed
+    assert not (run_copy / "paper_c1.csv").exists()
+    out = run_copy / "fig.svg"
+    code, _, err = main(capsys, "plot", run_copy / "paper_c1.parquet", "--out", out, "--figure-format", "svg")
+    assert code == 0, err
+    text = svg_text(out)
+    assert {"angle [rad]", "current [A]", "time [s]"} <= set(text) and "plant.q_l1" in text
+
+
+def test_plot_refuses_a_truncated_parquet(run_copy, capsys):
+    from orchestrator.cosim import results
+
+    path = results.write(results.read(run_copy / "paper_c1.csv"), run_copy, "parquet")
+    path.write_bytes(path.read_bytes()[:100])
+    err = _refused(capsys, run_copy, path)
+    assert "paper_c1.parquet: not a flexcosim result (ArrowInvalid: " in err
+
+
 def _refused(capsys, folder, *args):
     before = set(folder.rglob("*"))
     code, _, err = main(capsys, "plot", *args)
