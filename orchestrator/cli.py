@@ -212,12 +212,12 @@ def make_parser():
                 out="out")
     _figure_format(p)
     _table_format(p, "the table")
-    p = command("plot", _plot, "plot columns of a result CSV against time, one panel per unit")
+    p = command("plot", _plot, "plot columns of a result table against time, one panel per unit")
     p.add_argument("result", help="a result <name>.csv or <name>.parquet (with its <name>.json and "
                    "<name>.units.json)")
     p.add_argument("--signals", nargs="+", default=None, metavar="SIG",
                    help="columns to draw (default: the plant's link and motor angles, the controller's commands)")
-    p.add_argument("--out", default=None, help="figure file (default: <name>_plot.<format> beside the CSV)")
+    p.add_argument("--out", default=None, help="figure file (default: <name>_plot.<format> beside the table)")
     _figure_format(p)
     p = command("sweep", _sweep, "run a scenario's [sweep]: one table per run, summary.csv, figures",
                 scenario=True, out="out")
