@@ -1,4 +1,10 @@
-"""Small numerical helpers shared by the tests."""
+"""Small helpers shared by the tests."""
+import gc
+import os
+import signal
+import struct
+from multiprocessing.queues import SimpleQueue
+
 import numpy as np
 
 
@@ -11,3 +17,10 @@ def gradient(f, x, eps=1e-6):
         down[j] -= eps
         out.append((f(up) - f(down)) / (2 * eps))
     return np.array(out)
+
+
+def die_sending_a_result():
+    """In a process pool's worker: start a result message of 1 MiB, write 1000 bytes of it, and die (SIGKILL)."""
+    result_queue = next(o for o in gc.get_objects() if isinstance(o, SimpleQueue))  # the worker's only one
+    os.write(result_queue._writer.fileno(), struct.pack("!i", 1 << 20) + bytes(1000))
+    os.kill(os.getpid(), signal.SIGKILL)

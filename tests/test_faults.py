@@ -299,7 +299,7 @@ def _workers_of(pid):
     return [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
 
 
-@pytest.mark.parametrize("signum, exit_code, said", [(signal.SIGKILL, 4, "its worker process died"),
+@pytest.mark.parametrize("signum, exit_code, said", [(signal.SIGKILL, 4, "worker process died"),
                                                      (signal.SIGTERM, 128 + signal.SIGTERM, "interrupted")])
 def test_a_signal_to_one_worker_ends_the_sweep_and_a_rerun_resumes_exactly(tmp_path, fmu_dir, study, clean_summary,
                                                                            signum, exit_code, said):
@@ -357,6 +357,59 @@ def test_a_stop_signal_comes_before_the_broken_pool_it_caused(tmp_path, fmu_dir)
     with pytest.raises(Interrupted) as raised:
         runspecs.execute(specs, broken, stop=stop)
     assert raised.value.signum == signal.SIGTERM
+
+
+def test_a_worker_that_dies_while_the_pool_waits_for_it_ends_the_sweep(tmp_path, fmu_dir):
+    """A worker killed while it sends its result leaves the pool waiting for the rest of that message: the
+    sweep's own watch of its workers must end it (here a run that never ends, and a dead worker)."""
+    from orchestrator.errors import WorkerLost
+    from orchestrator.experiments import runspecs, sweeps
+
+    executor = type("Stuck", (concurrent.futures.Executor,),
+                    {"submit": lambda self, fn, *args: concurrent.futures.Future()})()  # futures never done
+    specs = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "out", fmu_dir).pending
+    watched = iter([None, None, "process 4242 killed by SIGKILL"])
+    started = time.monotonic()
+    with pytest.raises(WorkerLost, match=r"a worker process died \(process 4242 killed by SIGKILL\) under one of "
+                                         r"the runs t-000, t-001; the runs finished before are kept"):
+        runspecs.execute(specs, executor, lost=lambda: next(watched))
+    assert time.monotonic() - started < 2
+
+
+def test_the_local_pool_tells_a_dead_worker(tmp_path):
+    from orchestrator.experiments import executors
+
+    with executors.open_backend(2, None, None, None) as backend:
+        assert backend.executor.submit(os.getpid).result(timeout=60) and backend.lost() is None
+        victim = next(iter(backend.executor._processes.values()))
+        os.kill(victim.pid, signal.SIGKILL)
+        assert wait_for(lambda: backend.lost() == f"process {victim.pid} killed by SIGKILL", 10)
+
+
+DIES_SENDING = """
+import sys, time
+sys.path.insert(0, {tests!r})
+import helpers
+from orchestrator.experiments import executors
+backend = executors.open_backend(2, None, None, None)
+future = backend.executor.submit(helpers.die_sending_a_result)
+deadline = time.monotonic() + 30
+while not backend.lost() and time.monotonic() < deadline:
+    time.sleep(0.05)
+print(backend.lost(), flush=True)
+backend.abort()
+print(type(future.exception(timeout=5)).__name__, flush=True)
+backend.close()
+"""
+
+
+def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool():
+    """The pool's reader would wait for the rest of that message for ever, in ``abort`` and at exit."""
+    done = subprocess.run([sys.executable, "-c", DIES_SENDING.format(tests=str(ROOT / "tests"))], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    lost, error = done.stdout.strip().rsplit("\n", 1)
+    assert lost.startswith("process ") and lost.endswith(" killed by SIGKILL") and error == "BrokenProcessPool"
 
 
 def test_a_sigterm_that_reached_a_worker_between_runs_stops_its_next_run(tmp_path, fmu_dir):

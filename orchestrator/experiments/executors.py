@@ -58,11 +58,13 @@ class Backend:
         Stops the workers at once when a sweep ends early.
     close : callable, optional
         Releases the executor (the default does not shut down a caller's executor).
+    lost : callable, optional
+        ``lost() -> str or None``: a worker that died, said in a few words (the local pool's watch).
     """
 
-    def __init__(self, executor, label, share=None, abort=None, close=None):
+    def __init__(self, executor, label, share=None, abort=None, close=None, lost=None):
         self.executor, self.label = executor, label
-        self._share, self._abort, self._close = share, abort, close
+        self._share, self._abort, self._close, self.lost = share, abort, close, lost
 
     def share(self, data):
         """What to pass to the workers for ``data`` (e.g. a Dask future of it)."""
@@ -179,7 +181,8 @@ def _worker_init():
 def _process_pool(jobs):
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                                                   initializer=_worker_init)
-    return Backend(pool, f"{jobs} local processes", abort=lambda: _kill(pool), close=pool.shutdown)
+    return Backend(pool, f"{jobs} local processes", abort=lambda: _kill(pool), close=pool.shutdown,
+                   lost=lambda: _dead_worker(pool))
 
 
 def _kill(pool):
@@ -187,10 +190,51 @@ def _kill(pool):
 
     The pool then fails its pending futures itself; waiting for that before they
     are cancelled avoids Python 3.11's InvalidStateError on cancelled futures.
+    A worker killed in the middle of sending its result leaves the pool's
+    thread waiting for the rest of that message, which no one will write: the
+    rest is then written here as zeros, a message that fails to unpickle, and
+    the thread ends as for any broken pool.
     """
     for process in list((pool._processes or {}).values()):  # the executor has no public handle on them
         process.kill()
+    thread = pool._executor_manager_thread
+    if thread is not None:
+        thread.join(_CLOSE_TIMEOUT / 4)  # it sees the dead workers and fails the pending futures
+        if thread.is_alive():
+            _complete_message(pool._result_queue._writer, thread)
     pool.shutdown(wait=True)
+
+
+def _complete_message(writer, reader_thread, timeout=5.0):
+    """Write zeros into the pool's result pipe, without blocking, until its reading thread has ended."""
+    fd = writer.fileno()
+    os.set_blocking(fd, False)
+    zeros, deadline = bytes(1 << 16), time.monotonic() + timeout
+    while reader_thread.is_alive() and time.monotonic() < deadline:
+        try:
+            os.write(fd, zeros)
+        except BlockingIOError:  # the pipe is full: the thread reads it, or has finished its message
+            reader_thread.join(0.01)
+
+
+def _dead_worker(pool):
+    """A worker of the pool that has died, e.g. ``"process 123 killed by SIGKILL"``; None while all live.
+
+    The pool notices a dead worker itself, except when it dies in the middle
+    of sending a result: the pool's reader then waits for the rest of that
+    message for ever (the other workers keep the pipe open), so the sweep
+    watches its workers too.
+    """
+    try:
+        processes = list((pool._processes or {}).values())  # the executor has no public handle on them
+    except RuntimeError:  # changed size as the pool's thread updated it: look again at the next poll
+        return None
+    for process in processes:
+        code = process.exitcode
+        if code is not None:
+            how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with status {code}"
+            return f"process {process.pid} {how}"
+    return None
 
 
 def dask_setup(worker):

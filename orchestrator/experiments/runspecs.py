@@ -155,7 +155,7 @@ def _finished(resolved, out_dir, key, table=True, table_format="csv"):
         return None
 
 
-def execute(specs, executor, progress=None, stop=None, abort=None, share=None, tolerate=False):
+def execute(specs, executor, progress=None, stop=None, abort=None, share=None, tolerate=False, lost=None):
     """Run specs on an executor; write each run's files on this side as its data arrive.
 
     A worker writes nothing (:func:`orchestrator.experiments.worker.work`); it
@@ -183,6 +183,9 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
     tolerate : bool
         A run that fails (a FlexcosimError, or metrics that fail) gives the status
         ``"failed: <reason>"`` and no files, instead of ending the sweep.
+    lost : callable, optional
+        ``lost() -> str or None``, looked at every 0.1 s: a worker that died
+        (:attr:`orchestrator.experiments.executors.Backend.lost`).
 
     Returns
     -------
@@ -232,6 +235,11 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
                 submit()
             if stop:
                 stop.raise_if_set()
+            dead = lost() if lost else None
+            if dead:
+                raise WorkerLost(f"a worker process died ({dead}) under one of the runs "
+                                 f"{', '.join(s.name for s in running.values())}; the runs finished before "
+                                 f"are kept, and the same command again does the rest")
     except BaseException:
         if abort:
             abort()
@@ -389,4 +397,4 @@ def run_all(pending, backend, label, stop, total=None, tolerate=False):
         return []
     with tqdm(total=total, desc=label, unit="run") as bar:
         return execute(pending, backend.executor, lambda _: bar.update(), stop, backend.abort, backend.share,
-                       tolerate)
+                       tolerate, backend.lost)
