@@ -139,3 +139,32 @@ def test_run_writes_its_figures_in_the_format_asked(tmp_path, fmu_dir, capsys):
     text = svg_text(tmp_path / "paper_c1_control.svg")
     assert "current [A]" in text and "time [s]" in text and any(t.startswith("saturation bound") for t in text)
     assert "angle [rad]" in svg_text(tmp_path / "paper_c1_positions.svg")
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 3e6])
+@pytest.mark.parametrize("draw", ["positions", "control"])
+def test_a_runs_figure_keeps_every_label_inside_it(tmp_path, monkeypatch, scale, draw):
+    """A run's figures take fixed margins (no tight_layout pass): no tick label, axis label, title or offset
+    text may cross the figure's edge, from a small amplitude to a blow-up in a run that diverged."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+    import pandas as pd
+
+    from orchestrator.cosim.results import Results
+    from orchestrator.experiments import plots
+
+    t = np.linspace(0.0, 20.0, 2001)
+    columns = {c: -scale * np.sin(t + k) * (1 + t) for k, c in enumerate(plots.POSITIONS + plots.CONTROL)}
+    res = Results("a_long_scenario_name", pd.DataFrame(dict(time=t, **columns)), diverged=scale > 1,
+                  diverged_at=20.0 if scale > 1 else None)
+    kept = []
+    monkeypatch.setattr(plots.plt, "close", kept.append)
+    if draw == "positions":
+        plots.positions(res, tmp_path / "f.png", [0.3, -1.2])
+    else:
+        plots.control(res, tmp_path / "f.png", [1.2, 1.2])
+    fig = kept[0]
+    renderer = fig.canvas.get_renderer()
+    box, edge = fig.get_tightbbox(renderer), fig.bbox_inches
+    assert edge.x0 <= box.x0 and box.x1 <= edge.x1 and edge.y0 <= box.y0 and box.y1 <= edge.y1, (box, edge)
+    plt.close(fig)

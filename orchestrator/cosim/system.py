@@ -91,7 +91,7 @@ def fmu_files(scenario, fmu_dir):
         The validated scenario; each component's ``fmu`` is a model name or a path to a ``.fmu`` file.
     fmu_dir : path-like
         Where flexcosim's own models are built (the FMI 3 ones in its ``fmi3`` subfolder);
-        they are built only when a component names a model rather than a ``.fmu`` file.
+        the models the components name are built there if missing or stale (a ``.fmu`` file is taken as it is).
 
     Returns
     -------
@@ -105,8 +105,9 @@ def fmu_files(scenario, fmu_dir):
     BuildError
         Building flexcosim's own models failed (from :func:`orchestrator.fmu.build.build_all`).
     """
-    if any(not c.fmu.endswith(".fmu") for _, c in scenario.components):
-        build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version)
+    models = [c.fmu for _, c in scenario.components if not c.fmu.endswith(".fmu")]
+    if models:  # only the models it names: each costs a digest of its sources, and a build if stale
+        build_all(scenario.model_dir(fmu_dir), fmi=scenario.fmi_version, models=models)
     paths = {}
     for name in scenario.names:
         paths[name] = scenario.fmu_path(name, fmu_dir)

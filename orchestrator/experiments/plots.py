@@ -30,7 +30,7 @@ def _tex(name):
     return f"${symbol}_{{{index[:-1]}_{index[-1]}}}$"
 
 
-def save(fig, path, figure_format=None):
+def save(fig, path, figure_format=None, margins=None):
     """Write ``fig`` to ``path`` atomically and close it.
 
     Parameters
@@ -39,6 +39,9 @@ def save(fig, path, figure_format=None):
     path : path-like
     figure_format : str, optional
         One of :data:`FORMATS`; default: the suffix of ``path``, else png.
+    margins : dict, optional
+        ``subplots_adjust`` arguments of a figure whose layout is known (a run's), which
+        saves the extra drawing that ``tight_layout`` takes; default: ``tight_layout``.
 
     Returns
     -------
@@ -54,7 +57,10 @@ def save(fig, path, figure_format=None):
         figure_format = "png"
     metadata = {"Date": None} if figure_format in ("svg", "pdf") else {}  # the same figure, the same bytes
     try:
-        fig.tight_layout()
+        if margins:
+            fig.subplots_adjust(**margins)
+        else:
+            fig.tight_layout()
         _atomic_write(path, lambda handle: fig.savefig(handle, dpi=DPI, format=figure_format, metadata=metadata),
                       mode="wb")
     finally:
@@ -63,6 +69,8 @@ def save(fig, path, figure_format=None):
 
 
 _save = save
+# one axes of 6.4 x 3.6 in with a title, axis labels and tick labels of at most 6 characters
+_RUN_MARGINS = dict(left=0.12, right=0.98, bottom=0.13, top=0.92)
 
 
 def positions(results, path, q_ref=None):
@@ -79,7 +87,7 @@ def positions(results, path, q_ref=None):
         ax.set_title(f"Positions: {results.name} (diverged at {results.diverged_at:.3g} s)", color="C3")
     ax.legend(ncol=5 if q_ref else 4, fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _save(fig, path, margins=_RUN_MARGINS)
 
 
 def control(results, path, bounds=None):
@@ -97,7 +105,7 @@ def control(results, path, bounds=None):
     ax.set(xlabel="time [s]", ylabel=f"current [{COMMANDS[0].unit}]", title=f"Control signals: {results.name}")
     ax.legend(fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _save(fig, path, margins=_RUN_MARGINS)
 
 
 def sweep_metrics(summary, x, metrics, path, group=None, units=None):
