@@ -106,8 +106,9 @@ def _montecarlo(args):
 
 def _analyze(args):
     from .analysis.sampled_data import analyze
+    from .cosim.resolve import with_own_models
 
-    result = analyze(_resolved(args))
+    result = analyze(with_own_models(_resolved(args)))  # an SSP archive of flexcosim's FMUs is analysed too
     if args.json:
         from .cosim.results import strict_json
 

@@ -232,3 +232,40 @@ def test_a_file_named_ssp_that_is_no_zip_exits_2(tmp_path, capsys):
     assert cli.main(["run", str(archive), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert f"{archive}: not a readable SSP archive (a zip file)" in err and "Traceback" not in err
+
+
+def _tampered_fmu(fmu, target):
+    """A copy of a built FMU whose control law's source differs by one comment line (its digest entry kept)."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w") as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            dst.writestr(name, data + b"# changed\n" if name.endswith("controller/sat_pbc.py") else data)
+    return target
+
+
+def test_an_fmu_is_taken_as_its_model_only_if_it_is_a_build_of_the_installed_sources(fmu_dir, tmp_path):
+    from orchestrator.fmu.build import own_model
+
+    assert own_model(fmu_dir / "SatPbc.fmu") == "SatPbc" and own_model(fmu_dir / "FlexJointPlant.fmu") == \
+        "FlexJointPlant"
+    assert own_model(_tampered_fmu(fmu_dir / "SatPbc.fmu", tmp_path / "SatPbc.fmu")) is None
+    assert own_model(tmp_path / "missing.fmu") is None
+
+
+def test_analyze_takes_an_archive_of_flexcosims_fmus_as_their_models(c1_archive, tmp_path, fmu_dir, capsys):
+    """The analysis reads the models' equations: the exported archive analyses as the scenario it came from
+    (as its jacobi master); an archive whose controller FMU was changed is refused, naming it."""
+    import json
+
+    assert cli.main(["analyze", str(c1_archive), "--json"]) == 0
+    ours = json.loads(capsys.readouterr().out)
+    assert cli.main(["analyze", str(SCENARIOS / "paper_c1.toml"), "--set", "stop_time=0.2", "--set",
+                     "master.algorithm=jacobi", "--json"]) == 0
+    assert ours == json.loads(capsys.readouterr().out) and ours["model"] == "SatPbc"
+
+    changed = _tampered_fmu(fmu_dir / "SatPbc.fmu", tmp_path / "changed.fmu").read_bytes()
+    member = next(n for n in zipfile.ZipFile(c1_archive).namelist() if n.endswith("SatPbc.fmu"))
+    archive = _rewrite(c1_archive, tmp_path / "changed.ssp", drop={member}, add={member: changed})
+    assert cli.main(["analyze", str(archive)]) == 2
+    assert "the analysis needs the components plant and controller of flexcosim's own models" in \
+        capsys.readouterr().err

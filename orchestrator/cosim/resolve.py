@@ -202,3 +202,37 @@ def resolve(scenario):
     if problems:
         raise ScenarioError(problems)
     return Resolved(scenario, parts)
+
+
+def with_own_models(resolved):
+    """The scenario again, each component whose ``.fmu`` is flexcosim's build of a registered model as that model.
+
+    For what reads the models' equations (the analysis), not for a run: an
+    FMU built from the installed sources (:func:`orchestrator.fmu.build.own_model`),
+    e.g. one of an exported SSP archive, has exactly those equations.
+
+    Parameters
+    ----------
+    resolved : Resolved
+
+    Returns
+    -------
+    Resolved
+        ``resolved`` itself if no component changes.
+
+    Raises
+    ------
+    ScenarioError
+        The parameters the scenario gives such a component are refused by its model's checks.
+    """
+    from ..fmu.build import own_model
+    from .scenario import validate
+
+    scenario, raw = resolved.scenario, None
+    for name in scenario.names:
+        if resolved.component(name).model is None:
+            model = own_model(scenario.fmu_path(name, "."))
+            if model:
+                raw = raw or {key: dict(value) if isinstance(value, dict) else value for key, value in scenario.raw.items()}
+                raw[name]["fmu"] = model
+    return resolved if raw is None else resolve(validate(raw, scenario.source))

@@ -328,12 +328,58 @@ def built_digest(fmu_path):
         ``resources/slavemodule.txt`` (``<Model>_<digest>``); None when the
         file is missing or unreadable, no zip archive, or has no such entry.
     """
+    return _entry_stem(fmu_path).rpartition("_")[2] or None
+
+
+def own_model(fmu_path):
+    """The registered model an FMU file is flexcosim's build of, from the sources installed now; else None.
+
+    Such an FMU runs exactly the equations of that model's code, so what reads
+    the equations themselves (the analysis) may take it as the model.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        An ``.fmu`` file, which need not exist.
+
+    Returns
+    -------
+    str or None
+        The model's name, if the FMU's ``<Model>_<digest>`` entry names a registered model, the
+        digest is the one the installed sources give it (:func:`source_digest`, FMI 2 or 3), and
+        every source file bundled in the FMU is byte for byte the installed one.
+    """
+    model, _, key = _entry_stem(fmu_path).rpartition("_")
+    if model not in MODELS or not key:
+        return None
+    source_dir = default_sources()
+    for fmi, (_, _, backend) in RUNTIMES.items():
+        try:
+            files, expected = _bundle(source_dir, model, fmi)
+        except BuildError:  # that FMI version's runtime is not installed here
+            continue
+        if key == expected and _holds(fmu_path, key, files, source_dir, backend):
+            return model
+    return None
+
+
+def _holds(fmu_path, key, files, source_dir, backend):
+    """True if the FMU's bundle ``resources/fc_<key>/`` has each of ``files`` as the source tree has it."""
     try:
         with zipfile.ZipFile(fmu_path) as z:
-            stem = z.read("resources/slavemodule.txt").decode().strip()
+            return all(z.read(f"resources/fc_{key}/{rel.as_posix()}") ==
+                       (source_dir / (backend if rel == BACKEND else rel)).read_bytes() for rel in files)
     except (OSError, KeyError, zipfile.BadZipFile):
-        return None
-    return stem.rpartition("_")[2] or None
+        return False
+
+
+def _entry_stem(fmu_path):
+    """``<Model>_<digest>`` from an FMU's ``resources/slavemodule.txt``, or "" if it has none."""
+    try:
+        with zipfile.ZipFile(fmu_path) as z:
+            return z.read("resources/slavemodule.txt").decode().strip()
+    except (OSError, KeyError, UnicodeDecodeError, zipfile.BadZipFile):
+        return ""
 
 
 def _check_sources(source_dir, fmi):
