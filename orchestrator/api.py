@@ -179,7 +179,7 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
     jobs, cluster, scheduler
         Where the runs execute, as for :func:`sweep`.
     tables : bool
-        Keep each sample's table (``<run>.csv``) as well as its metrics.
+        Keep each sample's table (``<run>.csv`` or ``<run>.parquet``, see ``table_format``) as well as its metrics.
     table_format : {"csv", "parquet"}
         The tables' format with ``tables``: ``<run>.csv`` or ``<run>.parquet``.
 

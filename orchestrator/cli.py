@@ -230,7 +230,8 @@ def make_parser():
     p.add_argument("--samples", type=int, default=None, metavar="N",
                    help="number of samples (default: samples in [montecarlo])")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed (default: seed in [montecarlo])")
-    p.add_argument("--tables", action="store_true", help="keep each sample's table (<run>.csv), not only its metrics")
+    p.add_argument("--tables", action="store_true",
+                   help="keep each sample's table (<run>.csv or .parquet), not only its metrics")
     _where_arguments(p)
     _table_format(p, "the tables of --tables")
     p = command("analyze", _analyze, "linearised closed loop and sampled-data stability", scenario=True)
@@ -240,8 +241,9 @@ def make_parser():
     p.add_argument("--format", choices=("osp", "ssp"), required=True)
     p.add_argument("--out", required=True, help="folder (osp) or .ssp file (ssp)")
     p.add_argument("--for", dest="consumer", default=None, metavar="TOOL",
-                   help="the tool it is meant for (flexcosim, libcosim, fmpy): refused if that tool would not run "
-                        "it as the scenario (fmpy's simulate_ssp applies no SSD parameter)")
+                   help="the tool it is meant for (flexcosim, libcosim, fmpy): refused if that tool would ignore "
+                        "what the export carries (fmpy: an SSD's parameters, stop time and steps; flexcosim and "
+                        "fmpy: an OSP folder)")
     command("crosscheck", _crosscheck, "write FMI cross-check bundles (FMU, _in.csv, _ref.csv, _ref.opt)",
             out="out/crosscheck")
     p = command("paper", _paper, "the paper's experiments, the step study and report.md", out="out/paper")

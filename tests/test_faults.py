@@ -322,15 +322,15 @@ def test_a_signal_to_one_worker_ends_the_sweep_and_a_rerun_resumes_exactly(tmp_p
 
 
 class _BreakingExecutor(concurrent.futures.Executor):
-    """Does the first run at once; every later one fails as in a pool whose worker died."""
+    """Does the runs submitted ``good`` (counted from 1) at once; the others fail as in a pool whose worker died."""
 
-    def __init__(self):
-        self.submitted = 0
+    def __init__(self, good=(1,)):
+        self.submitted, self.good = 0, good
 
     def submit(self, fn, *args):
         self.submitted += 1
         future = concurrent.futures.Future()
-        if self.submitted == 1:
+        if self.submitted in self.good:
             future.set_result(fn(*args))
         else:
             future.set_exception(concurrent.futures.process.BrokenProcessPool("a worker died"))
@@ -351,12 +351,22 @@ def test_a_stop_signal_comes_before_the_broken_pool_it_caused(tmp_path, fmu_dir)
 
     stop = StopRequest()
     stop._handle(signal.SIGTERM, None)
-    broken = _BreakingExecutor()
-    broken.submitted = 1
+    broken = _BreakingExecutor(good=())
     specs = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "other", fmu_dir).pending
     with pytest.raises(Interrupted) as raised:
         runspecs.execute(specs, broken, stop=stop)
     assert raised.value.signum == signal.SIGTERM
+
+
+def test_a_run_that_finished_beside_a_broken_one_is_written(tmp_path, fmu_dir):
+    """Both futures end in one wait; the first submitted is the broken one, the second is still kept."""
+    from orchestrator.errors import WorkerLost
+    from orchestrator.experiments import sweeps
+
+    out = tmp_path / "out"
+    with pytest.raises(WorkerLost, match=r"run t-000: its worker process died"):
+        sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=_BreakingExecutor(good=(2,)), log=lambda line: None)
+    assert [p.name for p in out.glob("t-[0-9][0-9][0-9].json")] == ["t-001.json"]
 
 
 def test_a_worker_that_dies_while_the_pool_waits_for_it_ends_the_sweep(tmp_path, fmu_dir):
@@ -412,19 +422,26 @@ def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool():
     assert lost.startswith("process ") and lost.endswith(" killed by SIGKILL") and error == "BrokenProcessPool"
 
 
-def test_a_sigterm_that_reached_a_worker_between_runs_stops_its_next_run(tmp_path, fmu_dir):
-    from orchestrator.cosim.interrupts import Interrupted
-    from orchestrator.experiments import sweeps, worker
+IDLE_WORKER = """
+import os, signal, time
+from orchestrator.experiments import executors
+got = []
+signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+with executors.open_backend(2, None, None, None) as backend:
+    idle = backend.executor.submit(os.getpid).result(timeout=60)  # that worker now waits for a run
+    os.kill(idle, signal.SIGTERM)
+    deadline = time.monotonic() + 5
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.02)
+    print(got == [signal.SIGTERM], backend.lost() is None)
+"""
 
-    spec = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "out", fmu_dir).pending[0]
-    worker.BETWEEN_RUNS._handle(signal.SIGTERM, None)
-    try:
-        with pytest.raises(Interrupted) as raised:
-            worker.work(spec)
-    finally:
-        worker.BETWEEN_RUNS.signum = None
-    assert raised.value.signum == signal.SIGTERM
-    assert worker.work(spec)[0].status == "completed"
+
+def test_a_sigterm_that_finds_a_worker_between_runs_is_passed_on_to_the_sweep():
+    """The worker does not die of it (a lost worker) nor keep it for a run that may never come."""
+    done = subprocess.run([sys.executable, "-c", IDLE_WORKER], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True"]
 
 
 @pytest.mark.parametrize("manifest", ["[1]", "null", "{not json", '{"name": 3}'])

@@ -119,9 +119,11 @@ def test_libcosim_runs_the_ssp_export_with_its_step_annotations(tmp_path, fmu_di
 
 
 def test_ssp_export_validates_and_reads_back(tmp_path, fmu_dir):
-    resolved = resolve(load(SCENARIOS / "enc_c2.toml"))
+    # with what a run records: flexcosim's fc:Recording annotation beside OSP's, still valid SSP 1.0
+    resolved = resolve(load(SCENARIOS / "enc_c2.toml", ["output_interval=0.01", 'record=["plant"]']))
     archive = export.ssp(resolved, tmp_path / "c2.ssp", fmu_dir)
     ssd = read_ssd(str(archive), validate=True)  # against the SSP 1.0 schemas that fmpy ships
+    assert b'<fc:Recording outputInterval="0.01">' in zipfile.ZipFile(archive).read("SystemStructure.ssd")
     components = {c.name: c for c in ssd.system.elements}
     assert {n: c.source for n, c in components.items()} == {"plant": "resources/FlexJointPlant.fmu",
                                                             "encoder": "resources/Encoder.fmu",

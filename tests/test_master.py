@@ -190,10 +190,12 @@ def test_the_csv_is_what_pandas_writes_byte_for_byte(with_nan):
                0.30000000000000004, np.inf, -np.inf] + [np.nan] * with_nan
     values = np.concatenate([bits[np.isfinite(bits)], special, rng.normal(size=999) * 1e-8])
     table = pd.DataFrame(values[: len(values) // 4 * 4].reshape(-1, 4), columns=["time", "a,b", 'c"d', "plant.q_l1"])
-    ours, theirs = io.StringIO(), io.StringIO()
-    results._write_csv(table, ours, chunk=1000)
-    table.to_csv(theirs, index=False)
-    assert ours.getvalue() == theirs.getvalue()
+    mixed = table.head(5).assign(count=np.arange(5), single=np.float32(0.1))  # through pandas itself
+    for frame in (table, mixed):
+        ours, theirs = io.StringIO(), io.StringIO()
+        results._write_csv(frame, ours, chunk=1000)
+        frame.to_csv(theirs, index=False)
+        assert ours.getvalue() == theirs.getvalue()
 
 
 def test_explicit_connections_match_the_by_name_default(cosim):

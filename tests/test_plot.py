@@ -141,7 +141,7 @@ def test_run_writes_its_figures_in_the_format_asked(tmp_path, fmu_dir, capsys):
     assert "angle [rad]" in svg_text(tmp_path / "paper_c1_positions.svg")
 
 
-@pytest.mark.parametrize("scale", [1e-4, 1.0, 3e6])
+@pytest.mark.parametrize("scale", [1e-4, 3e-3, 1.0, 2e3, 1e4, 1e5, 3e6])
 @pytest.mark.parametrize("draw", ["positions", "control"])
 def test_a_runs_figure_keeps_every_label_inside_it(tmp_path, monkeypatch, scale, draw):
     """A run's figures take fixed margins (no tight_layout pass): no tick label, axis label, title or offset

@@ -56,7 +56,8 @@ def _csv(path):
     return list(table.columns), table.to_numpy()
 
 
-@pytest.mark.parametrize("name, sets", [("paper_c1", []), ("enc_c1", ["controller.step=0.002"])])
+@pytest.mark.parametrize("name, sets", [("paper_c1", []), ("enc_c1", ["controller.step=0.002"]),
+                                        ("paper_c1", ["output_interval=0.01", 'record=["plant", "controller.i_m1"]'])])
 def test_export_then_run_the_archive_is_bit_identical(tmp_path, fmu_dir, capsys, name, sets):
     """A gauss-seidel scenario exported as SSP runs as its jacobi master: `flexcosim run x.ssp` writes the
     CSV that `flexcosim run x.toml --set master.algorithm=jacobi` writes, bit for bit (enc_c1: three FMUs,
@@ -71,7 +72,7 @@ def test_export_then_run_the_archive_is_bit_identical(tmp_path, fmu_dir, capsys,
                      *fmus]) == 0
     (columns, theirs), (ours_columns, ours) = _csv(tmp_path / "ssp" / f"{name}.csv"), _csv(tmp_path / "toml" /
                                                                                             f"{name}.csv")
-    assert columns == ours_columns and len(ours) == 201
+    assert columns == ours_columns and len(ours) == (21 if "output_interval=0.01" in sets else 201)
     assert np.array_equal(theirs, ours)
     assert np.ptp(ours[:, columns.index("plant.q_l1")]) > 1e-3  # the robot moved
 
@@ -226,6 +227,39 @@ def test_an_archive_flexcosim_cannot_run_exits_2_naming_it_and_the_element(c1_ar
     assert not out.exists() or not list(out.iterdir())
 
 
+def _corrupt(archive, target, member):
+    """A copy of an archive whose member's deflate data is damaged, so that reading it raises zlib.error."""
+    import zlib
+
+    with zipfile.ZipFile(archive) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for name in src.namelist():
+            dst.writestr(name, src.read(name))
+    data = bytearray(target.read_bytes())
+    with zipfile.ZipFile(target) as z:
+        info = z.getinfo(member)
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    for k in range(start + 8, start + info.compress_size):  # flip bytes until the stream itself is broken
+        data[k] ^= 0xFF
+        target.write_bytes(data)
+        try:
+            with zipfile.ZipFile(target) as z:
+                z.read(member)
+        except zlib.error:
+            return target
+        except zipfile.BadZipFile:  # a CRC mismatch: damage more
+            continue
+    raise AssertionError("no corruption of the deflate stream found")
+
+
+@pytest.mark.parametrize("member, message", [(SSD, "SystemStructure.ssd: cannot read SystemStructure.ssd: "),
+                                             ("resources/SatPbc.fmu", "resources/SatPbc.fmu: cannot extract it: ")])
+def test_an_archive_with_a_damaged_member_exits_2_naming_it(c1_archive, tmp_path, capsys, member, message):
+    archive = _corrupt(c1_archive, tmp_path / "damaged.ssp", member)
+    assert cli.main(["run", str(archive), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert f"{archive}: {message}" in err and "Traceback" not in err
+
+
 def test_a_file_named_ssp_that_is_no_zip_exits_2(tmp_path, capsys):
     archive = tmp_path / "c1.ssp"
     archive.write_text('name = "paper_c1"\n')
@@ -269,3 +303,24 @@ def test_analyze_takes_an_archive_of_flexcosims_fmus_as_their_models(c1_archive,
     assert cli.main(["analyze", str(archive)]) == 2
     assert "the analysis needs the components plant and controller of flexcosim's own models" in \
         capsys.readouterr().err
+
+
+def test_a_sweep_of_an_archive_resumes_whatever_the_cache_folder(c1_archive, tmp_path, fmu_dir, monkeypatch):
+    """The archive's FMUs are extracted under the cache folder; what names a run is their bytes, not that path."""
+    import concurrent.futures
+
+    from orchestrator.cosim.scenario import validate
+    from orchestrator.experiments import sweeps
+
+    def study():
+        raw = dict(raw_scenario(c1_archive), sweep={"controller.step": [0.001, 0.002]})
+        return validate(raw, str(c1_archive))
+
+    out, log = tmp_path / "out", []
+    with concurrent.futures.ThreadPoolExecutor(1) as threads:
+        sweeps.sweep(study(), out, fmu_dir, executor=threads, log=lambda line: None)
+        monkeypatch.setenv("FLEXCOSIM_CACHE", str(tmp_path / "another cache"))
+        again = study()
+        assert again.component("plant").fmu.startswith(str(tmp_path / "another cache"))
+        sweeps.sweep(again, out, fmu_dir, executor=threads, log=log.append)
+    assert log[-1].endswith(": 2 runs, 2 already finished, 0 to run")

@@ -247,10 +247,10 @@ def _write_csv(table, handle, chunk=4096):
     as pandas writes it; pandas writes NaN as an empty field, so a table with
     a NaN (or a column of another type) goes through pandas itself.
     """
-    values = table.to_numpy()
-    if values.dtype != np.float64 or np.isnan(values).any():
+    if not (table.dtypes == np.float64).all() or table.isna().to_numpy().any():
         table.to_csv(handle, index=False)
         return
+    values = table.to_numpy()
     header = io.StringIO()
     csv.writer(header, lineterminator="\n").writerow(table.columns)  # quoted as pandas quotes names
     handle.write(header.getvalue())

@@ -6,8 +6,8 @@ send a large value to every worker once (``share``: a foreign FMU's bytes),
 how to stop at once (``abort``) and how to let go (``close``).
 
 - local processes (the default, ``jobs`` of them): spawned, ignoring SIGINT
-  (the sweep handles Ctrl-C), raising a SIGTERM at their next run if it came
-  between two, and dying with their parent (Linux's parent-death signal);
+  (the sweep handles Ctrl-C), passing a SIGTERM that finds them between runs
+  on to the sweep, and dying with their parent (Linux's parent-death signal);
   ``abort`` kills them.
 - ``cluster="local"``: a Dask ``LocalCluster`` on this machine, ``jobs``
   worker processes (default: one per core available to this process) of one
@@ -170,9 +170,9 @@ def check_choice(jobs=None, cluster=None, scheduler=None, executor=None):
 
 
 def _worker_init():
-    """Worker processes leave Ctrl-C to the sweep, keep a SIGTERM for their next run, and die with the sweep."""
+    """Worker processes leave Ctrl-C to the sweep, pass a SIGTERM on to it, and die with it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group
-    worker.stop_between_runs()
+    worker.forward_sigterm()
     if sys.platform.startswith("linux"):
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)

@@ -266,7 +266,7 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
     replace : bool
         Replace another study's or sweep's files in ``out_dir`` instead of refusing.
     tables : bool
-        Keep each run's table (``<run>.csv``); by default only its JSON (status, metrics).
+        Keep each run's table (``<run>.csv`` or ``<run>.parquet``, see ``table_format``); by default only its JSON.
     log : callable
         Told how many samples there are, finished, rejected and to run.
     table_format : {"csv", "parquet"}

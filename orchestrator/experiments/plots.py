@@ -69,8 +69,13 @@ def save(fig, path, figure_format=None, margins=None):
 
 
 _save = save
-# one axes of 6.4 x 3.6 in with a title, axis labels and tick labels of at most 6 characters
+# one axes of 6.4 x 3.6 in with a title, axis labels and tick labels of at most 6 characters, which
+# _short_ticks keeps them: beyond 1e4 or below 1e-2 the axis writes its power of ten apart
 _RUN_MARGINS = dict(left=0.12, right=0.98, bottom=0.13, top=0.92)
+
+
+def _short_ticks(ax):
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 4))
 
 
 def positions(results, path, q_ref=None):
@@ -87,6 +92,7 @@ def positions(results, path, q_ref=None):
         ax.set_title(f"Positions: {results.name} (diverged at {results.diverged_at:.3g} s)", color="C3")
     ax.legend(ncol=5 if q_ref else 4, fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
+    _short_ticks(ax)
     return _save(fig, path, margins=_RUN_MARGINS)
 
 
@@ -105,6 +111,7 @@ def control(results, path, bounds=None):
     ax.set(xlabel="time [s]", ylabel=f"current [{COMMANDS[0].unit}]", title=f"Control signals: {results.name}")
     ax.legend(fontsize=LEGEND_PT)
     ax.grid(alpha=0.3)
+    _short_ticks(ax)
     return _save(fig, path, margins=_RUN_MARGINS)
 
 

@@ -7,6 +7,7 @@ from . import metrics, plots
 from ..cosim import interrupts, master, provenance, results
 from ..errors import FlexcosimError, PostprocessError
 from ..fmu.build import built_digest, source_digest
+from ..interop.ssp_import import portable
 from ..cosim.system import declared_set_point, open_system
 
 
@@ -38,8 +39,9 @@ def fmu_digests(scenario, fmu_dir):
 
 def _digest(scenario, role, fmu_dir):
     fmu = scenario.component(role).fmu
-    if fmu.endswith(".fmu"):  # foreign: flexcosim does not build it
-        return built_digest(scenario.fmu_path(role, fmu_dir)) or ""
+    if fmu.endswith(".fmu"):  # foreign: flexcosim does not build it; its bytes name it
+        path = scenario.fmu_path(role, fmu_dir)
+        return built_digest(path) or (results.file_digest(path) if path.is_file() else "")
     return source_digest(fmu, scenario.fmi_version)
 
 
@@ -65,7 +67,7 @@ def spec_hash(scenario, fmu_dir, digests=None):
         As :func:`fmu_digests`.
     """
     digests = fmu_digests(scenario, fmu_dir) if digests is None else digests
-    text = json.dumps([scenario.raw, list(digests)], sort_keys=True, default=str)
+    text = json.dumps([portable(scenario.raw), list(digests)], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

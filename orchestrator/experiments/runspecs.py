@@ -227,19 +227,27 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         while running:
             finished, _ = concurrent.futures.wait(list(running), timeout=0.1,
                                                   return_when=concurrent.futures.FIRST_COMPLETED)
+            failure = None
             for future in [f for f in running if f in finished]:  # in the order submitted
-                done.append(_store(running.pop(future), future, tolerate, stop))
+                try:
+                    done.append(_store(running.pop(future), future, tolerate, stop))
+                except BaseException as error:  # the runs that finished beside it are written first
+                    failure = failure or error
+                    continue
                 if progress:
                     progress(done[-1])
+            if failure:
+                raise failure
             if finished:
                 submit()
             if stop:
                 stop.raise_if_set()
             dead = lost() if lost else None
             if dead:
-                raise WorkerLost(f"a worker process died ({dead}) under one of the runs "
-                                 f"{', '.join(s.name for s in running.values())}; the runs finished before "
-                                 f"are kept, and the same command again does the rest")
+                going = [s.name for s in running.values()]
+                named = ", ".join(going[:4]) + (f" and {len(going) - 4} more" if len(going) > 4 else "")
+                raise WorkerLost(f"a worker process died ({dead}) under one of the runs {named}; the runs "
+                                 f"finished before are kept, and the same command again does the rest")
     except BaseException:
         if abort:
             abort()

@@ -28,6 +28,7 @@ from ..cosim.resolve import resolve
 from ..cosim.results import _atomic_write, check_format, ensure_folder, run_of
 from ..errors import FlexcosimError
 from ..cosim.scenario import expand, validate
+from ..interop.ssp_import import portable
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
@@ -194,7 +195,7 @@ def claim_folder(scenario, out_dir, replace=False, log=print, raw=None, table_fo
     """
     out_dir = ensure_folder(out_dir)
     manifest = Path(out_dir) / MANIFEST
-    raw = scenario.raw if raw is None else raw
+    raw = portable(scenario.raw) if raw is None else raw
     identity = hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
     old = _read_manifest(manifest)
     before = None if old is None else old.get("format", "csv")  # a folder made before the choice holds CSV

@@ -162,17 +162,15 @@ def local_fmus(scenario, spec, blobs):
     return paths
 
 
-#: SIGTERM to a local worker process between two runs (:func:`stop_between_runs`): raised at its next run.
-BETWEEN_RUNS = interrupts.StopRequest()
-
-
-def stop_between_runs():
-    """In a local worker process: a SIGTERM while it waits for a run stops the sweep at that run, as one during a run.
+def forward_sigterm():
+    """In a local worker process: a SIGTERM that finds it between runs is sent on to the sweep, its parent.
 
     By default the signal would end the process, which its pool reports as a
-    dead worker; so it is kept, and the next :func:`work` raises it.
+    dead worker; a worker may also get no further run to stop. During a run
+    :func:`work` takes the signal itself and returns :class:`Interrupted`, so
+    a SIGTERM to a worker stops the sweep either way.
     """
-    signal.signal(signal.SIGTERM, BETWEEN_RUNS._handle)
+    signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getppid(), signum))
 
 
 def work(spec, blobs=None):
@@ -197,13 +195,11 @@ def work(spec, blobs=None):
     FlexcosimError
         A scenario or FMU problem (as :func:`local_fmus` and :func:`orchestrator.experiments.runs.simulate`).
     Interrupted
-        A stop signal reached this worker process during the simulation, or before it (:data:`BETWEEN_RUNS`).
+        A stop signal reached this worker process during the simulation.
     """
-    BETWEEN_RUNS.raise_if_set()
     scenario = validate(spec.raw, spec.source)
     paths = local_fmus(scenario, spec, blobs or {})
     resolved = resolve(scenario)
-    BETWEEN_RUNS.raise_if_set()
     with interrupts.deferred() as stop:  # in a worker process's main thread; a thread has no signals
         res = runs.simulate(resolved, stop=stop, paths=paths)
         failures = runs.measure(res, resolved)

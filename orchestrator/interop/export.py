@@ -33,6 +33,9 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 OSP_SSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"  # the osp: annotations of an SSD
 OSP_ANNOTATION = "com.opensimulationplatform"
+# flexcosim's own annotation of the default experiment: what a run records (output_interval, record)
+FLEXCOSIM_NS = "https://github.com/flexcosim/SSP/Annotations"
+FLEXCOSIM_ANNOTATION = "org.flexcosim"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,11 +186,27 @@ def _q(ns, tag):
     return f"{{{ns}}}{tag}"
 
 
+def _annotation(parent, kind, ns, tag, attributes):
+    """``<ssc:Annotation type=kind>`` holding ``<tag .../>`` of ``ns``, in the element's one ``<ssd:Annotations>``."""
+    annotations = parent.find(_q(SSD_NS, "Annotations"))
+    if annotations is None:
+        annotations = SubElement(parent, _q(SSD_NS, "Annotations"))
+    return SubElement(SubElement(annotations, _q(SSC_NS, "Annotation"), {"type": kind}), _q(ns, tag), attributes)
+
+
 def _osp_annotation(parent, tag, attributes):
-    """``<ssd:Annotations>`` with OSP's one annotation ``<osp:tag .../>``, for libcosim's SSP reader; returns it."""
-    annotation = SubElement(SubElement(parent, _q(SSD_NS, "Annotations")), _q(SSC_NS, "Annotation"),
-                            {"type": OSP_ANNOTATION})
-    return SubElement(annotation, _q(OSP_SSP_NS, tag), attributes)
+    """OSP's annotation ``<osp:tag .../>``, for libcosim's SSP reader; returns it."""
+    return _annotation(parent, OSP_ANNOTATION, OSP_SSP_NS, tag, attributes)
+
+
+def _recording(experiment, scenario):
+    """flexcosim's ``<fc:Recording>``: the scenario's ``output_interval`` and ``record``, where it sets them."""
+    if scenario.output_interval is None and scenario.record is None:
+        return
+    attributes = {} if scenario.output_interval is None else {"outputInterval": repr(scenario.output_interval)}
+    recording = _annotation(experiment, FLEXCOSIM_ANNOTATION, FLEXCOSIM_NS, "Recording", attributes)
+    for component, variable in scenario.record or ():
+        SubElement(recording, _q(FLEXCOSIM_NS, "Record"), {"column": component + (f".{variable}" if variable else "")})
 
 
 def _ssd_component(elements, scenario, name, part):
@@ -241,6 +260,7 @@ def ssd_tree(scenario, links, parts):
                                                                     "stopTime": repr(scenario.stop_time)})
     algorithm = _osp_annotation(experiment, "Algorithm", {})
     SubElement(algorithm, _q(OSP_SSP_NS, "FixedStepAlgorithm"), {"baseStepSize": repr(scenario.base_step)})
+    _recording(experiment, scenario)
     return root
 
 
@@ -272,7 +292,7 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
     if out.is_dir():
         raise FlexcosimError(f"{out} is a folder; an SSP export is one archive file, e.g. {out / scenario.name}.ssp")
     links, parts = system_facts(resolved, fmu_dir)
-    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_SSP_NS)):
+    for prefix, ns in (("ssd", SSD_NS), ("ssc", SSC_NS), ("ssv", SSV_NS), ("osp", OSP_SSP_NS), ("fc", FLEXCOSIM_NS)):
         register_namespace(prefix, ns)
     ensure_folder(out.parent)
 

@@ -16,8 +16,10 @@ take it (``flexcosim run system.ssp``, ``--set`` included). What it reads:
   archive; those of the system name ``<component>.<variable>`` and take
   precedence, and a later binding takes precedence over an earlier one (SSP 1.0);
 - each ``ssd:Connection`` between two components becomes one connection;
-- ``DefaultExperiment`` gives ``start_time`` and ``stop_time``; the master is
-  ``jacobi``, the fixed-step master of SSP tools and of the export.
+- ``DefaultExperiment`` gives ``start_time`` and ``stop_time``, and
+  flexcosim's own annotation ``fc:Recording`` there (written by the export)
+  ``output_interval`` and ``record``; the master is ``jacobi``, the
+  fixed-step master of SSP tools and of the export.
 
 Anything that would change what runs and that flexcosim cannot express is
 refused, naming the archive and the element: nested systems, system
@@ -28,18 +30,21 @@ annotations are left out: they do not change the run.
 import hashlib
 import posixpath
 import zipfile
+import zlib
 from urllib.parse import unquote, urlsplit
 from xml.etree import ElementTree
 
 from ..cosim.results import _atomic_write
 from ..cosim.scenario import _TOP, ScenarioError
-from .export import OSP_SSP_NS, SSC_NS, SSD_NS, SSV_NS
+from .export import FLEXCOSIM_NS, OSP_SSP_NS, SSC_NS, SSD_NS, SSV_NS
 
 SSD = "SystemStructure.ssd"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 PARAMETER_SET = "application/x-ssp-parameter-set"
 _IGNORED = {"Annotations", "ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "SystemGeometry",
             "GraphicalElements", "Units", "Enumerations"}  # no effect on the run
+# what reading a damaged member raises: a bad header or CRC, cut-short or corrupt deflate data
+_DAMAGED = (zipfile.BadZipFile, OSError, EOFError, zlib.error)
 _VALUE = {"Real": float, "Integer": int, "String": str,
           "Boolean": lambda text: {"true": True, "1": True, "false": False, "0": False}[text.strip()]}
 
@@ -71,7 +76,7 @@ class _Reader:
             return ElementTree.fromstring(self.zip.read(name))
         except ElementTree.ParseError as error:
             self.problem(where, f"{name} is not well-formed XML: {error}")
-        except (zipfile.BadZipFile, OSError, ValueError) as error:  # a damaged member
+        except (*_DAMAGED, ValueError) as error:
             self.problem(where, f"cannot read {name}: {error}")
         return None
 
@@ -97,13 +102,32 @@ def _children(reader, element, where, known):
     return out
 
 
+def _annotated(element, ns, tag):
+    """The annotation element ``tag`` of namespace ``ns`` under an element's ``ssd:Annotations``, or None."""
+    for annotation in element.findall(f"{{{SSD_NS}}}Annotations/{{{SSC_NS}}}Annotation"):
+        found = annotation.find(f"{{{ns}}}{tag}")
+        if found is not None:
+            return found
+    return None
+
+
 def _osp(element, tag):
     """The attributes of the OSP annotation ``osp:tag`` under an element's ``ssd:Annotations``, or {}."""
-    for annotation in element.findall(f"{{{SSD_NS}}}Annotations/{{{SSC_NS}}}Annotation"):
-        found = annotation.find(f"{{{OSP_SSP_NS}}}{tag}")
-        if found is not None:
-            return found.attrib
-    return {}
+    found = _annotated(element, OSP_SSP_NS, tag)
+    return {} if found is None else found.attrib
+
+
+def _recording(reader, experiment, raw, where):
+    """flexcosim's ``fc:Recording`` of an exported scenario: its ``output_interval`` and ``record``, into ``raw``."""
+    recording = _annotated(experiment, FLEXCOSIM_NS, "Recording")
+    if recording is None:
+        return
+    interval = _number(reader, recording.attrib, "outputInterval", f"{where}: fc:Recording")
+    if interval is not None:
+        raw["output_interval"] = interval
+    columns = [r.get("column", "") for r in recording.findall(f"{{{FLEXCOSIM_NS}}}Record")]
+    if columns:
+        raw["record"] = columns
 
 
 def _number(reader, attributes, key, where):
@@ -221,7 +245,7 @@ def _extract(reader, member):
         path = cache_dir() / "ssp" / hashlib.sha256(data).hexdigest() / posixpath.basename(member)
         if not path.is_file():  # written atomically: a file of that name is whole
             _atomic_write(path, lambda handle: handle.write(data), mode="wb")
-    except (zipfile.BadZipFile, OSError) as error:
+    except _DAMAGED as error:
         reader.problem(member, f"cannot extract it: {getattr(error, 'strerror', None) or error}")
         return None
     return str(path)
@@ -262,6 +286,7 @@ def _read(reader):
                 raw[key] = value
         base_step = _number(reader, _osp(experiment, "FixedStepAlgorithm"), "baseStepSize",
                             f"{here}: osp:FixedStepAlgorithm")
+        _recording(reader, experiment, raw, here)
     connectors, members = {}, {}
     for element in system.findall(f"{{{SSD_NS}}}Elements/{{{SSD_NS}}}Component"):
         name, table, declared, member = _component(reader, element, base_step)
@@ -281,6 +306,34 @@ def _read(reader):
     for name, member in members.items():
         raw[name]["fmu"] = _extract(reader, member)
     return raw
+
+
+def portable(raw):
+    """``raw`` with each FMU extracted from an archive named by its place in the cache, not by the cache's path.
+
+    The cache folder depends on the user and ``$FLEXCOSIM_CACHE``; its
+    ``ssp/<sha256>/<name>.fmu`` names the FMU's bytes. What identifies a run
+    or a sweep (:func:`orchestrator.experiments.runs.spec_hash`, ``sweep.json``)
+    takes this form, so a sweep of an archive resumes wherever it is extracted.
+
+    Parameters
+    ----------
+    raw : dict
+        A raw scenario.
+
+    Returns
+    -------
+    dict
+        ``raw`` itself if no component's ``fmu`` lies in the cache's ``ssp`` folder, else a copy.
+    """
+    from ..experiments.worker import cache_dir
+
+    root, out = f"{cache_dir() / 'ssp'}/", None
+    for key, value in raw.items():
+        if isinstance(value, dict) and isinstance(value.get("fmu"), str) and value["fmu"].startswith(root):
+            out = out or dict(raw)
+            out[key] = dict(value, fmu=f"$FLEXCOSIM_CACHE/ssp/{value['fmu'][len(root):]}")
+    return raw if out is None else out
 
 
 def raw_scenario(path):
@@ -311,7 +364,7 @@ def raw_scenario(path):
             raw = _read(reader)
     except FileNotFoundError:
         raise ScenarioError([f"{path}: no such SSP archive"]) from None
-    except (zipfile.BadZipFile, OSError) as error:
+    except _DAMAGED as error:
         raise ScenarioError([f"{path}: not a readable SSP archive (a zip file): {error}"]) from None
     if reader.problems:
         raise ScenarioError(reader.problems)
