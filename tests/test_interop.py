@@ -157,7 +157,7 @@ def test_exports_refuse_delays_and_sampler_timing(tmp_path, fmu_dir):
         message = str(error.value)
         assert "enc.toml: controller.timing: computation_delay = 0.5: OSP and SSP systems cannot express" in message
         for q in Q:
-            assert f"enc.toml: connections: encoder.{q} -> controller.{q} (delay_steps = 2): OSP and SSP" in message
+            assert f"enc.toml: connections[4]: encoder.{q} -> controller.{q} (delay_steps = 2): OSP and SSP" in message
         for i in (1, 2):
             assert f"controller.i_m{i} -> plant.i_m{i} (delay_steps = 1): OSP and SSP systems cannot express a " \
                    f"delay (master.delay_steps = 1 delays" in message

@@ -74,8 +74,8 @@ def _refusals(scenario, links):
         if link.delay:
             master = (f" (master.delay_steps = {scenario.delay_steps} delays the connections from controller "
                       f"that give no delay_steps)" if scenario.delay_steps and link.source == "controller" else "")
-            problems.append(f"{scenario.source}: connections: {link}: OSP and SSP systems cannot express a "
-                            f"delay{master}")
+            problems.append(f"{scenario.source}: {link.origin or 'connections (by name)'}: {link}: OSP and SSP "
+                            f"systems cannot express a delay{master}")
     return problems
 
 
