@@ -65,13 +65,19 @@ def _verdict(flags):
     return "holds" if all(flags) else "partly" if any(flags) else "does not hold"
 
 
+def _per_model(runs, judge):
+    """``{"nominal": judge(run), "hardware": judge(run)}``, ``run(case)`` giving that model's run of a case."""
+    return {model: judge(lambda case, prefix=prefix: runs[f"{prefix}_{case}"])
+            for model, prefix in (("nominal", "paper"), ("hardware", "hw"))}
+
+
 def _steady_claim(runs, q_ref):
-    shown = {}
-    for model, prefix in (("nominal", "paper"), ("hardware", "hw")):
-        errors = {case: link_errors(runs[f"{prefix}_{case}"], q_ref) for case in PROP2}
+    def judge(run):
+        errors = {case: link_errors(run(case), q_ref) for case in PROP2}
         flags = [steady_error(errors[case]) for case in PROP2]
-        text = "; ".join(f"{case.upper()}: {_errors_text(errors[case])}" for case in PROP2)
-        shown[model] = (_verdict(flags), text)
+        return _verdict(flags), "; ".join(f"{case.upper()}: {_errors_text(errors[case])}" for case in PROP2)
+
+    shown = _per_model(runs, judge)
     why = ("" if shown["nominal"][0] == "holds" else
            "The nominal model is asymptotically stable at q* and has no term that holds a motor: whatever error is "
            "left at T is a transient still moving (C1's slowest mode is slow), not a steady state. With "
@@ -88,15 +94,16 @@ def _monotone(values):
 
 
 def _trade_off_claim(runs, q_ref):
-    shown = {}
     order = sorted(PROP2, key=ALPHA_L.get)  # alpha_l increasing: C3, C2, C1
-    for model, prefix in (("nominal", "paper"), ("hardware", "hw")):
-        osc = [oscillation(runs[f"{prefix}_{case}"]) for case in order]
-        err = [math.hypot(*(e for e, _ in link_errors(runs[f"{prefix}_{case}"], q_ref))) for case in order]
+
+    def judge(run):
+        osc = [oscillation(run(case)) for case in order]
+        err = [math.hypot(*(e for e, _ in link_errors(run(case), q_ref))) for case in order]
         flags = [_monotone(osc) == -1, _monotone(err) == 1]
-        text = "; ".join(f"alpha_l = {ALPHA_L[c]:g} ({c.upper()}): oscillation {o:.3g} rad, |e(T)| = {e:.3g} rad"
-                         for c, o, e in zip(order, osc, err))
-        shown[model] = (_verdict(flags), text)
+        return _verdict(flags), "; ".join(f"alpha_l = {ALPHA_L[c]:g} ({c.upper()}): oscillation {o:.3g} rad, "
+                                          f"|e(T)| = {e:.3g} rad" for c, o, e in zip(order, osc, err))
+
+    shown = _per_model(runs, judge)
     return dict(claim="more link damping alpha_l: fewer oscillations, larger error",
                 quote="There exists a trade off between the damping injected to the links and the magnitude of the "
                       "steady state error.",
@@ -105,14 +112,15 @@ def _trade_off_claim(runs, q_ref):
 
 
 def _prop3_claim(runs, q_ref):
-    shown = {}
-    for model, prefix in (("nominal", "paper"), ("hardware", "hw")):
-        errors = link_errors(runs[f"{prefix}_int"], q_ref)
+    def judge(run):
+        errors = link_errors(run("int"), q_ref)
         e_int = max(abs(e) for e, _ in errors)
-        e_prop2 = min(max(abs(e) for e, _ in link_errors(runs[f"{prefix}_{c}"], q_ref)) for c in PROP2)
+        e_prop2 = min(max(abs(e) for e, _ in link_errors(run(c), q_ref)) for c in PROP2)
         flags = [e_int < ERROR_TOL or e_int < REMOVED * e_prop2, e_int < e_prop2]
-        shown[model] = (_verdict(flags), f"Prop. 3: {_errors_text(errors)}, max {e_int:.3g} rad; the best "
-                                         f"Prop. 2 case: max {e_prop2:.3g} rad")
+        return _verdict(flags), (f"Prop. 3: {_errors_text(errors)}, max {e_int:.3g} rad; the best Prop. 2 case: "
+                                 f"max {e_prop2:.3g} rad")
+
+    shown = _per_model(runs, judge)
     why = ("" if shown["hardware"][0] == "holds" and shown["nominal"][0] == "holds" else
            "An error that still drifts at T is a transient of a slow mode, which a longer run would shrink. "
            "What stays: sigma's law d(sigma)/dt = alpha_s beta_s sech^2(beta_s sigma) (q_m - q*) - K_sigma sigma "
