@@ -3,7 +3,10 @@ import gc
 import os
 import signal
 import struct
+import subprocess
+import zipfile
 from multiprocessing.queues import SimpleQueue
+from pathlib import Path
 
 import numpy as np
 
@@ -24,3 +27,23 @@ def die_sending_a_result():
     result_queue = next(o for o in gc.get_objects() if isinstance(o, SimpleQueue))  # the worker's only one
     os.write(result_queue._writer.fileno(), struct.pack("!i", 1 << 20) + bytes(1000))
     os.kill(os.getpid(), signal.SIGKILL)
+
+
+C_HOST = Path(__file__).resolve().parents[1] / "examples" / "c_host" / "host.c"
+
+
+def c_host(tmp_path, fmu_paths):
+    """The README's C host, compiled, with the plant and SatPbc unpacked beside it, as a user would run them.
+
+    Returns ``(binary, folders, env)``: ``env`` is this process's environment without anything that
+    would help the FMUs find Python (nothing preloaded, no virtual environment).
+    """
+    binary = tmp_path / "host"
+    subprocess.run(["gcc", "-O2", "-Wall", "-Werror", "-o", str(binary), str(C_HOST), "-ldl"], check=True)
+    folders = []
+    for model in ("FlexJointPlant", "SatPbc"):
+        with zipfile.ZipFile(fmu_paths[model]) as z:
+            z.extractall(tmp_path / model)
+        folders.append(str(tmp_path / model))
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "LD_", "FLEXCOSIM"))}
+    return binary, folders, env

@@ -13,10 +13,10 @@ import shutil
 import subprocess
 import sys
 import textwrap
-import zipfile
-from pathlib import Path
 
 import pytest
+
+from helpers import c_host
 
 # Unpack the FMU anew N times, instantiate and free each copy, exit: what fmpy.simulate_fmu does N times.
 HOST = textwrap.dedent('''
@@ -47,7 +47,6 @@ HOST = textwrap.dedent('''
     print("released at exit:", sum(len(m._LIBRARIES) for m in released))
 ''')
 
-C_HOST = Path(__file__).resolve().parents[1] / "examples" / "c_host" / "host.c"
 VALGRIND = ["valgrind", "--undef-value-errors=no", "--error-exitcode=9"]
 needs_valgrind = pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the bug and the fix are Linux-only")
@@ -78,14 +77,7 @@ def test_the_fmu_library_touches_no_freed_memory_at_exit(tmp_path, fmu_paths):
 def test_the_c_host_example_exits_cleanly_too(tmp_path, fmu_paths):
     """The C host, which calls nothing of pythonfmu's: the FMUs' loader loads libpython (no LD_PRELOAD) and
     releases each pythonfmu binary from an atexit handler, the copy that started Python last."""
-    binary = tmp_path / "host"
-    subprocess.run(["gcc", "-O2", "-Wall", "-Werror", "-o", str(binary), str(C_HOST), "-ldl"], check=True)
-    dirs = []
-    for model in ("FlexJointPlant", "SatPbc"):
-        with zipfile.ZipFile(fmu_paths[model]) as z:
-            z.extractall(tmp_path / model)
-        dirs.append(str(tmp_path / model))
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "LD_", "FLEXCOSIM"))}
+    binary, dirs, env = c_host(tmp_path, fmu_paths)
     log = tmp_path / "valgrind.log"
     done = subprocess.run([*VALGRIND, f"--log-file={log}", str(binary), *dirs, "5", "0.001"], capture_output=True,
                           text=True, env=env, cwd=tmp_path, timeout=300, check=False)
