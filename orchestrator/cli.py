@@ -10,9 +10,12 @@ FMUS = "build/fmus"  # in a checkout; elsewhere a per-user cache (orchestrator.f
 
 def _resolved(args):
     from .cosim.resolve import resolve
-    from .cosim.scenario import load
+    from .cosim.scenario import ScenarioError, blame_overrides, load
 
-    return resolve(load(args.scenario, args.set))
+    try:
+        return resolve(load(args.scenario, args.set))
+    except ScenarioError as error:
+        raise blame_overrides(error, args.scenario, args.set) from None
 
 
 def _build(args):
@@ -142,7 +145,7 @@ def _export(args):
     resolved = _resolved(args)
     path = (export.osp if args.format == "osp" else export.ssp)(resolved, args.out, args.fmus)
     print(f"{args.format}: {path}")
-    print(export.note(resolved.scenario, args.format))
+    print(export.note(resolved.scenario, args.format, args.consumer))
 
 
 def _crosscheck(args):
@@ -189,9 +192,10 @@ def make_parser():
 
     parser.add_argument("--version", action="version", version=f"flexcosim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    parser.commands = {}  # name -> its parser, which reports an unknown option with its own usage
 
     def command(name, handler, help, scenario=False, out=None):
-        p = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
+        p = parser.commands[name] = sub.add_parser(name, help=help, description=help[0].upper() + help[1:] + ".")
         if scenario:
             p.add_argument("scenario", help="scenario TOML file, or an SSP 1.0 archive (.ssp)")
             p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -253,7 +257,10 @@ def make_parser():
 
 
 def main(argv=None):
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # argparse would report them with the top-level usage, which lists no option of the command
+        parser.commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     from .errors import FlexcosimError, PostprocessError, WorkerLost
 
     if getattr(args, "fmus", "") is None:

@@ -192,6 +192,34 @@ def test_version_and_subcommand_descriptions(capsys):
         assert sub.description and sub.description.endswith("."), name
 
 
+@pytest.mark.parametrize("argv", [["run", "scenarios/paper_c1.toml", "--bogus"], ["analyze", "x.ssp", "--out", "o"]])
+def test_an_unknown_option_is_reported_with_the_commands_own_usage(capsys, argv):
+    from orchestrator import cli
+
+    with pytest.raises(SystemExit) as done:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert done.value.code == 2 and err.startswith(f"usage: flexcosim {argv[0]} ")
+    assert f"flexcosim {argv[0]}: error: unrecognized arguments: {' '.join(argv[2:])}" in err
+
+
+@pytest.mark.parametrize("sets, problem", [
+    (["stop_tim=2"], "paper_c1.toml (--set stop_tim=2): stop_tim: unknown key (did you mean 'stop_time'?)"),
+    (["controller.parameters.K_c1=1", "controller.parameters.K_c1=-1"],  # the last one counts
+     "paper_c1.toml (--set controller.parameters.K_c1=-1): controller.parameters.K_c1: SatPbc (controller): K_c1"),
+    (["stop_time=2"], None)])
+def test_a_problem_of_a_set_key_names_the_set(capsys, sets, problem):
+    """The key is not in the file: the message says which --set gave it."""
+    from orchestrator import cli
+
+    code = cli.main(["analyze", "scenarios/paper_c1.toml", *[a for s in sets for a in ("--set", s)], "--json"])
+    err = capsys.readouterr().err
+    if problem is None:
+        assert code == 0 and "(--set" not in err, err
+    else:
+        assert code == 2 and problem in err, err
+
+
 def test_outside_a_checkout_fmus_go_to_a_user_cache_and_the_command_says_where(tmp_path, fmu_dir):
     """Run from another folder: nothing is built into ./build there; the FMUs go to the cache, named on stderr."""
     cache, work = tmp_path / "cache", tmp_path / "work"

@@ -123,11 +123,11 @@ def test_ctrl_c_on_a_local_cluster_exits_130_and_a_rerun_resumes_exactly(tmp_pat
     os.killpg(process.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole group, Dask's workers too
     sent = time.monotonic()
     _, err = process.communicate(timeout=20)
-    assert time.monotonic() - sent < 5
-    assert process.returncode == 130 and "flexcosim sweep: interrupted" in err and "Traceback" not in err
+    assert time.monotonic() - sent < 5, err
+    assert process.returncode == 130 and "flexcosim sweep: interrupted" in err and "Traceback" not in err, err
     assert _group_gone(process.pid, 5), "Dask workers left running"
     finished = len(list(out.glob("small-[0-9][0-9][0-9].json")))
-    assert 1 <= finished < 4 and not (out / "summary.csv").exists()
+    assert 1 <= finished < 4 and not (out / "summary.csv").exists(), (finished, err)
     rerun = flexcosim("sweep", study, "--out", out, "--fmus", fmu_dir, "--jobs", 2)  # the local pool resumes it
     assert f"{finished} already finished, {4 - finished} to run" in rerun.stdout, rerun.stderr
     assert (out / "summary.csv").read_bytes() == pool_summary

@@ -126,7 +126,8 @@ def test_every_command_rejects_bad_parameters_alike(tmp_path, capsys, fmu_dir, c
     code = cli.main(argv)
     err = capsys.readouterr().err
     assert code == 2
-    assert f"{source}: {message}" in err
+    given = "" if command == "paper" else f" (--set {assignment})"  # not in the file: the --set is named
+    assert f"{source}{given}: {message}" in err
     assert "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
 

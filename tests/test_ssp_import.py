@@ -93,8 +93,8 @@ def test_an_export_for_a_tool_that_would_not_run_it_as_the_scenario_is_refused(t
     printed = capsys.readouterr()
     if refusal:
         assert code == 2 and refusal in printed.err and not out.exists()
-    else:
-        assert code == 0 and out.exists()
+    else:  # meant for a tool that applies the archive's values: no warning about fmpy's
+        assert code == 0 and out.exists() and "fmpy" not in printed.out
 
 
 def test_the_archive_reads_as_the_scenario_it_came_from(c1_archive, fmu_dir, cache):
@@ -324,3 +324,14 @@ def test_a_sweep_of_an_archive_resumes_whatever_the_cache_folder(c1_archive, tmp
         assert again.component("plant").fmu.startswith(str(tmp_path / "another cache"))
         sweeps.sweep(again, out, fmu_dir, executor=threads, log=log.append)
     assert log[-1].endswith(": 2 runs, 2 already finished, 0 to run")
+
+
+
+def test_analyze_of_a_missing_fmu_file_names_it(tmp_path, capsys):
+    """Not "the analysis needs flexcosim's own models": the file is not there at all."""
+    path = tmp_path / "missing.toml"
+    path.write_text('name = "m"\nstop_time = 1.0\n[plant]\nfmu = "FlexJointPlant"\nstep = 0.001\n'
+                    '[controller]\nfmu = "nope/SatPbc.fmu"\nstep = 0.001\n')
+    assert cli.main(["analyze", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: controller.fmu: FMU file not found: {tmp_path / 'nope' / 'SatPbc.fmu'}" in err

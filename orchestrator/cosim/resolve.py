@@ -223,7 +223,8 @@ def with_own_models(resolved):
     Raises
     ------
     ScenarioError
-        The parameters the scenario gives such a component are refused by its model's checks.
+        A component's ``.fmu`` file does not exist, or the parameters the scenario gives such a
+        component are refused by its model's checks.
     """
     from ..fmu.build import own_model
     from .scenario import validate
@@ -231,7 +232,10 @@ def with_own_models(resolved):
     scenario, raw = resolved.scenario, None
     for name in scenario.names:
         if resolved.component(name).model is None:
-            model = own_model(scenario.fmu_path(name, "."))
+            path = scenario.fmu_path(name, ".")
+            if not path.is_file():
+                raise ScenarioError([f"{scenario.source}: {name}.fmu: FMU file not found: {path}"])
+            model = own_model(path)
             if model:
                 raw = raw or {key: dict(value) if isinstance(value, dict) else value for key, value in scenario.raw.items()}
                 raw[name]["fmu"] = model

@@ -443,6 +443,42 @@ def _is_archive(path):
     return path.suffix.lower() == ".ssp" or zipfile.is_zipfile(path)
 
 
+def blame_overrides(error, source, overrides):
+    """``error`` again, each problem with a key that a ``--set`` gave naming that ``--set``.
+
+    ``"paper_c1.toml: stop_tim: unknown key"`` becomes ``"paper_c1.toml (--set
+    stop_tim=2): stop_tim: unknown key"``: the key is not in the file.
+
+    Parameters
+    ----------
+    error : ScenarioError
+    source : path-like
+        The scenario file the problems name.
+    overrides : iterable of str
+        The ``KEY=VALUE`` strings of ``--set``.
+
+    Returns
+    -------
+    ScenarioError
+    """
+    given = []
+    for text in overrides:
+        try:
+            given.append((parse_assignment(text)[0], text))
+        except ScenarioError:
+            continue
+    head = f"{source}: "
+
+    def blamed(problem):
+        for key, text in reversed(given):  # the last --set of a key is the one that counts
+            rest = problem[len(head):]
+            if problem.startswith(head) and rest.startswith(key) and rest[len(key):len(key) + 1] in (":", ".", "["):
+                return f"{source} (--set {text}): {rest}"
+        return problem
+
+    return ScenarioError([blamed(problem) for problem in error.problems])
+
+
 def load(path, overrides=()):
     """Read, override (``--set`` strings) and validate a scenario file or an SSP archive.
 

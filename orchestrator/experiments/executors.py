@@ -266,6 +266,8 @@ def _local_cluster(workers):
     shared = []
 
     def kill():
+        for nanny in cluster.workers.values():  # a nanny restarts a worker that dies, unless told it closes
+            nanny.close_gracefully(reason="flexcosim: the sweep ended early")
         processes = [getattr(getattr(nanny, "process", None), "process", None) for nanny in cluster.workers.values()]
         processes = [p for p in processes if p is not None and p.pid]
         for process in processes:  # our own worker processes, by their id

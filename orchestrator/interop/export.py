@@ -338,12 +338,12 @@ def check_consumer(fmt, consumer):
         raise FlexcosimError(f"--for {consumer!r}: unknown; expected one of {', '.join(CONSUMERS)}")
     if fmt not in CONSUMERS[consumer]:
         why = _FMPY_SSP if consumer == "fmpy" and fmt == "ssp" else f"{consumer} does not read an {fmt.upper()} system"
-        what = ("run the FMUs with fmpy.simulate_fmu, or pass the SSD's values as simulate_ssp's parameter_set"
-                if consumer == "fmpy" else f"export --format {CONSUMERS[consumer][0]}")
+        what = ("export --format ssp without --for, and pass its values as simulate_ssp's parameter_set (the "
+                "README shows how)" if consumer == "fmpy" else f"export --format {CONSUMERS[consumer][0]}")
         raise FlexcosimError(f"--format {fmt} --for {consumer}: refused, as {why}; {what}")
 
 
-def note(scenario, fmt="osp"):
+def note(scenario, fmt="osp", consumer=None):
     """What the exported system's semantics are, for the user.
 
     Parameters
@@ -352,22 +352,25 @@ def note(scenario, fmt="osp"):
         The exported scenario; only its ``algorithm`` matters.
     fmt : {"osp", "ssp"}
         The format written.
+    consumer : str, optional
+        The tool it is for (:func:`check_consumer` has passed it); the fmpy warning is for none in particular.
 
     Returns
     -------
     str
         A message: a jacobi scenario is exported as it runs; a gauss-seidel one
-        runs as ``master.algorithm = 'jacobi'`` once exported. For SSP, a
-        second line warns that fmpy's ``simulate_ssp`` applies none of the
-        SSD's parameter bindings, times or steps (it reads them only from its
-        arguments), so the archive does not run as the scenario there.
+        runs as ``master.algorithm = 'jacobi'`` once exported. For SSP meant
+        for no tool in particular, a second line warns that fmpy's
+        ``simulate_ssp`` applies none of the SSD's parameter bindings, times or
+        steps (it reads them only from its arguments), so the archive does not
+        run as the scenario there.
     """
     if scenario.algorithm == "jacobi":
         text = "the exported system runs as the scenario's jacobi master"
     else:
         text = ("note: OSP and SSP masters are Jacobi-style; this gauss-seidel scenario's exported system runs as "
                 "master.algorithm = 'jacobi' (compare with flexcosim run --set master.algorithm=jacobi)")
-    if fmt == "ssp":
+    if fmt == "ssp" and consumer is None:
         text += (f"\nwarning: {_FMPY_SSP}, so it runs every FMU with its defaults there; flexcosim run and "
                  f"libcosim's from_ssp_file apply them (--for fmpy refuses this export)")
     return text
