@@ -286,7 +286,9 @@ def main(argv=None):
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt as interrupt:
-        print(f"flexcosim {args.command}: interrupted", file=sys.stderr)
+        resumes = "; the finished runs are kept, and the same command again does the rest" \
+            if args.command in ("sweep", "montecarlo") else ""
+        print(f"flexcosim {args.command}: interrupted{resumes}", file=sys.stderr)
         return 128 + getattr(interrupt, "signum", 2)
 
 

@@ -53,6 +53,7 @@ def test_run_writes_csv_figures_and_prints_metrics(tmp_path, fmu_dir):
     assert units["time"] == "s" and units["plant.q_l1"] == "rad" and units["controller.i_m1"] == "A"
     meta = json.loads((tmp_path / "paper_c1.json").read_text())
     assert meta["versions"]["flexcosim"] and meta["fmus"]["plant"]["file"] == "FlexJointPlant.fmu"
+    assert meta["fmus"]["plant"]["path"] == str((Path(fmu_dir) / "FlexJointPlant.fmu").resolve())
     assert meta["parameters"]["controller"]["alpha_l1"] == 0.8 and meta["parameters"]["plant"]["a1"] == 0.148
     assert meta["resolved_scenario"]["controller"]["fmu"] == "SatPbc"
     res = results.read(tmp_path / "paper_c1.csv")

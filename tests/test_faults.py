@@ -117,7 +117,8 @@ def test_an_interrupted_sweep_stops_its_workers_and_resumes_exactly(tmp_path, fm
     _, err = process.communicate(timeout=20)
     assert time.monotonic() - sent < 5
     assert process.returncode == 128 + signum, err
-    assert "interrupted" in err and "Traceback" not in err
+    assert "flexcosim sweep: interrupted; the finished runs are kept, and the same command again does the rest" \
+        in err and "Traceback" not in err
     assert group_gone(process.pid, 5), "workers left running"
     assert not (out / "summary.csv").exists()
     finished = len(_finished_runs(out))

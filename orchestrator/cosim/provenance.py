@@ -57,14 +57,15 @@ def describe(resolved, system):
     Returns
     -------
     dict
-        ``versions`` (:func:`versions`); ``fmus``: per component its file name, SHA-256, model
-        name, FMI version and GUID; ``parameters``: per component every parameter value it ran
+        ``versions`` (:func:`versions`); ``fmus``: per component its file name, the absolute
+        path it was loaded from, SHA-256, model name, FMI version and GUID; ``parameters``: per component every parameter value it ran
         with; ``resolved_scenario``: the scenario as validated, overrides included.
     """
     fmus, parameters = {}, {}
     for name, inst in system.instances.items():
         description = inst.description
-        fmus[name] = dict(file=inst.path.name, sha256=file_digest(inst.path), model=description.modelName,
+        fmus[name] = dict(file=inst.path.name, path=str(inst.path.resolve()), sha256=file_digest(inst.path),
+                          model=description.modelName,
                           fmi_version=description.fmiVersion, guid=description.guid)
         parameters[name] = _parameters(inst, resolved.component(name).values)
     return dict(versions=versions(), fmus=fmus, parameters=parameters, resolved_scenario=resolved.scenario.raw)
