@@ -77,8 +77,13 @@ def _run_to_stdout(resolved, fmu_dir):
     from . import api
 
     res = api.run(resolved.scenario, fmu_dir=fmu_dir, figures=False)
-    res.table.to_csv(sys.stdout, index=False)
+    # the status first: a reader that leaves early (`| head`) takes nothing from it, nor from the exit code
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> stdout", file=sys.stderr)
+    try:
+        res.table.to_csv(sys.stdout, index=False)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush is quiet
     return 1 if res.diverged else 0
 
 

@@ -237,6 +237,21 @@ def test_outside_a_checkout_fmus_go_to_a_user_cache_and_the_command_says_where(t
     assert "paper_c1: completed; 51 rows" in done.stderr
 
 
+@pytest.mark.parametrize("sets, code, status", [([], 0, "completed"),
+                                               (["master.divergence_limit=1.05"], 1, "diverged at t = ")])
+def test_a_reader_that_leaves_early_takes_neither_the_status_nor_the_exit_code(fmu_dir, sets, code, status):
+    """`flexcosim run ... --out - | head -3`: the status is on stderr before the table, and a diverged run still
+    exits 1 when its reader closed the pipe (before, the status was lost and the exit was 0)."""
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(C1), "--out", "-", "--fmus", str(fmu_dir),
+               "--set", "stop_time=2", *[a for s in sets for a in ("--set", s)]]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    head = [process.stdout.readline() for _ in range(3)]
+    process.stdout.close()  # as head does
+    err = process.stderr.read().decode()
+    assert process.wait(timeout=60) == code, err
+    assert head[0].startswith(b"time,plant.q_l1,") and f"paper_c1: {status}" in err and "Traceback" not in err
+
+
 def test_a_parquet_run_reads_back_bit_identical_to_the_csv_run_with_its_units(in_process, tmp_path, fmu_dir):
     import pyarrow.parquet as pq
 
