@@ -423,6 +423,25 @@ def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool():
     assert lost.startswith("process ") and lost.endswith(" killed by SIGKILL") and error == "BrokenProcessPool"
 
 
+STARTING_WORKERS = """
+import os, signal
+from orchestrator.experiments import executors
+signal.signal(signal.SIGINT, lambda signum, frame: None)  # this process lives on; its workers must too
+with executors.open_backend(2, None, None, None) as backend:
+    futures = [backend.executor.submit(os.getpid) for _ in range(2)]
+    os.killpg(os.getpgid(0), signal.SIGINT)  # Ctrl-C to the group while the workers are still importing
+    print(all(f.result(timeout=60) > 0 for f in futures), backend.lost())
+"""
+
+
+def test_a_ctrl_c_while_the_workers_start_does_not_end_them():
+    """Until its initializer ignores SIGINT a worker would die of it, printing a traceback (seen in CI)."""
+    done = subprocess.run([sys.executable, "-c", STARTING_WORKERS], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, start_new_session=True)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    assert done.stdout.split() == ["True", "None"]
+
+
 IDLE_WORKER = """
 import os, signal, time
 from orchestrator.experiments import executors

@@ -5,8 +5,9 @@ Every choice is a :class:`Backend`: a :class:`concurrent.futures.Executor`
 send a large value to every worker once (``share``: a foreign FMU's bytes),
 how to stop at once (``abort``) and how to let go (``close``).
 
-- local processes (the default, ``jobs`` of them): spawned, ignoring SIGINT
-  (the sweep handles Ctrl-C), passing a SIGTERM that finds them between runs
+- local processes (the default, ``jobs`` of them): spawned when the backend
+  opens, ignoring SIGINT from their start (the sweep handles Ctrl-C), passing
+  a SIGTERM that finds them between runs
   on to the sweep, and dying with their parent (Linux's parent-death signal);
   ``abort`` kills them.
 - ``cluster="local"``: a Dask ``LocalCluster`` on this machine, ``jobs``
@@ -181,8 +182,25 @@ def _worker_init():
 def _process_pool(jobs):
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
                                                   initializer=_worker_init)
+    _start_workers(pool, jobs)
     return Backend(pool, f"{jobs} local processes", abort=lambda: _kill(pool), close=pool.shutdown,
                    lost=lambda: _dead_worker(pool))
+
+
+def _start_workers(pool, jobs):
+    """Start every worker now, with SIGINT blocked in this thread while they are spawned.
+
+    A worker ignores Ctrl-C only once its initializer has run, after a second
+    or so of imports; a Ctrl-C before that would end it with a traceback. A
+    blocked signal stays blocked in a child across its exec, so it never
+    reaches them; here, one that came meanwhile is delivered when unblocked.
+    """
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        for _ in range(jobs):  # each submit starts one more worker while none is idle yet
+            pool.submit(os.getpid)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _kill(pool):
