@@ -4,6 +4,8 @@ import os
 import signal
 import struct
 import subprocess
+import sys
+import time
 import zipfile
 from multiprocessing.queues import SimpleQueue
 from pathlib import Path
@@ -29,7 +31,8 @@ def die_sending_a_result():
     os.kill(os.getpid(), signal.SIGKILL)
 
 
-C_HOST = Path(__file__).resolve().parents[1] / "examples" / "c_host" / "host.c"
+ROOT = Path(__file__).resolve().parents[1]
+C_HOST = ROOT / "examples" / "c_host" / "host.c"
 
 
 def c_host(tmp_path, fmu_paths):
@@ -47,3 +50,32 @@ def c_host(tmp_path, fmu_paths):
         folders.append(str(tmp_path / model))
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "LD_", "FLEXCOSIM"))}
     return binary, folders, env
+
+
+def start_cli(*args):
+    """``flexcosim ARGS`` started in a session (process group) of its own, as a terminal starts a job."""
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=ROOT)
+
+
+def wait_for(predicate, within):
+    """True once ``predicate()`` is, polled for ``within`` seconds."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def group_gone(pgid, within):
+    """True once no process of the group is left, polled for ``within`` seconds."""
+
+    def gone():
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+
+    return wait_for(gone, within)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from helpers import group_gone, start_cli as start
 from orchestrator import cli
 from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import validate
@@ -41,11 +42,6 @@ step = 0.002
 def flexcosim(*args, **kwargs):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
                           text=True, cwd=ROOT, **kwargs)
-
-
-def start(*args):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +121,7 @@ def test_ctrl_c_on_a_local_cluster_exits_130_and_a_rerun_resumes_exactly(tmp_pat
     _, err = process.communicate(timeout=20)
     assert time.monotonic() - sent < 5, err
     assert process.returncode == 130 and "flexcosim sweep: interrupted" in err and "Traceback" not in err, err
-    assert _group_gone(process.pid, 5), "Dask workers left running"
+    assert group_gone(process.pid, 5), "Dask workers left running"
     finished = len(list(out.glob("small-[0-9][0-9][0-9].json")))
     assert 1 <= finished < 4 and not (out / "summary.csv").exists(), (finished, err)
     rerun = flexcosim("sweep", study, "--out", out, "--fmus", fmu_dir, "--jobs", 2)  # the local pool resumes it
@@ -141,18 +137,7 @@ def test_a_killed_sweep_on_a_local_cluster_takes_its_workers_with_it(tmp_path, s
         time.sleep(0.05)
     process.kill()
     process.communicate(timeout=20)
-    assert _group_gone(process.pid, 5), "orphaned Dask workers"
-
-
-def _group_gone(pgid, within):
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
+    assert group_gone(process.pid, 5), "orphaned Dask workers"
 
 
 def test_an_unreachable_scheduler_is_bad_input_within_seconds(tmp_path, study, capsys):

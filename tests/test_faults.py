@@ -19,6 +19,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from helpers import group_gone, start_cli as start, wait_for
+
 ROOT = Path(__file__).resolve().parents[1]
 C1 = ROOT / "scenarios" / "paper_c1.toml"
 # 8 short runs: two controllers x two observers x two steps, 2 s each
@@ -45,35 +47,9 @@ def study(tmp_path_factory):
     return path
 
 
-def start(*args):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=ROOT)
-
-
-def group_gone(pgid, within):
-    """True once no process of the group is left, polled for ``within`` seconds."""
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def results_in(folder):
     """Files at final names (not the hidden ``.part`` files of atomic writes)."""
     return sorted(p.name for p in Path(folder).glob("*")) if Path(folder).exists() else []
-
-
-def wait_for(predicate, within):
-    deadline = time.monotonic() + within
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.mark.parametrize("signum, delay", [(signal.SIGINT, 0.3), (signal.SIGINT, 1.5), (signal.SIGTERM, 1.5)])

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from conftest import scenario
+from helpers import start_cli as start
 from orchestrator import cli
 from orchestrator.cosim.scenario import ScenarioError, load, validate
 from orchestrator.experiments import montecarlo as mc
@@ -202,11 +203,6 @@ def test_a_failed_run_is_counted_apart_and_run_again(tmp_path, fmu_dir, monkeypa
     again = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS, log=log.append)
     assert log[-1].endswith("0 already finished, 0 rejected, 2 to run")
     assert again.statistics["counts"]["completed"] == 2
-
-
-def start(*args):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=ROOT)
 
 
 def test_the_command_line_runs_interrupts_and_resumes_with_jobs_2(tmp_path, fmu_dir):

@@ -121,8 +121,24 @@ def _shipped(data, sha256):
     """The path of a foreign FMU received as bytes, stored once in the cache under its SHA-256."""
     if hashlib.sha256(data).hexdigest() != sha256:
         raise FlexcosimError(f"worker {socket.gethostname()}: an FMU arrived damaged (its SHA-256 differs)")
-    path = cache_dir() / "shipped" / f"{sha256}.fmu"
-    if not path.is_file():  # written atomically: a file of that name is whole
+    return store_once(cache_dir() / "shipped" / f"{sha256}.fmu", data)
+
+
+def store_once(path, data):
+    """``path`` in the cache, holding ``data``: written unless there (atomically, so a file of that name is whole).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A name that the bytes determine (their SHA-256 is part of it).
+    data : bytes
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    if not path.is_file():
         _atomic_write(path, lambda handle: handle.write(data), mode="wb")
     return path
 

@@ -355,6 +355,7 @@ def own_model(fmu_path):
     source_dir = default_sources()
     for fmi, (_, _, backend) in RUNTIMES.items():
         try:
+            _check_sources(source_dir, fmi)
             files, expected = _bundle(source_dir, model, fmi)
         except BuildError:  # that FMI version's runtime is not installed here
             continue

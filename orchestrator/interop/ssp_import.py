@@ -34,7 +34,6 @@ import zlib
 from urllib.parse import unquote, urlsplit
 from xml.etree import ElementTree
 
-from ..cosim.results import _atomic_write
 from ..cosim.scenario import _TOP, ScenarioError
 from .export import FLEXCOSIM_NS, OSP_SSP_NS, SSC_NS, SSD_NS, SSV_NS
 
@@ -238,13 +237,11 @@ def _connections(reader, system, connectors):
 def _extract(reader, member):
     """The path of an FMU of the archive, stored once in the cache folder under its SHA-256 and its name."""
     # the folder where sweeps keep the foreign FMUs they ship
-    from ..experiments.worker import cache_dir
+    from ..experiments.worker import cache_dir, store_once
 
     try:
         data = reader.zip.read(member)
-        path = cache_dir() / "ssp" / hashlib.sha256(data).hexdigest() / posixpath.basename(member)
-        if not path.is_file():  # written atomically: a file of that name is whole
-            _atomic_write(path, lambda handle: handle.write(data), mode="wb")
+        path = store_once(cache_dir() / "ssp" / hashlib.sha256(data).hexdigest() / posixpath.basename(member), data)
     except _DAMAGED as error:
         reader.problem(member, f"cannot extract it: {getattr(error, 'strerror', None) or error}")
         return None
