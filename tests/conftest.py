@@ -1,6 +1,7 @@
 """Shared fixtures: the FMUs, built once per test session into a temporary folder."""
 import pytest
 
+from orchestrator.cosim.instance import FmuInstance
 from orchestrator.fmu.build import build_all
 
 
@@ -42,6 +43,22 @@ def scenario(controller="SatPbc", h_c=0.001, h_p=0.001, stop=1.0, params=None, *
     """A raw scenario dict for the tests."""
     return {"name": "t", "stop_time": stop, "plant": {"fmu": "FlexJointPlant", "step": h_p},
             "controller": {"fmu": controller, "step": h_c, "parameters": dict(params or {})}, "master": master}
+
+
+@pytest.fixture
+def open_fmu(fmu_paths):
+    """``open_fmu(model, name=None, parameters=None, path=None)``: an initialised instance, closed after the test."""
+    opened = []
+
+    def _open(model, name=None, parameters=None, path=None):
+        inst = FmuInstance(path or fmu_paths[model], name or f"{model}{len(opened)}")
+        opened.append(inst)
+        inst.initialize(parameters)
+        return inst
+
+    yield _open
+    for inst in opened:
+        inst.close()
 
 
 @pytest.fixture(scope="session")

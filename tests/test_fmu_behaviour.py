@@ -16,21 +16,6 @@ PLANT_OUT = list(names(flexjoint.OUTPUTS))
 LAWS = {name: m.equations for name, m in MODELS.items() if m.kind == "controller"}
 
 
-@pytest.fixture
-def open_fmu(fmu_paths):
-    opened = []
-
-    def _open(model, name=None, parameters=None, path=None):
-        inst = FmuInstance(path or fmu_paths[model], name or f"{model}{len(opened)}")
-        opened.append(inst)
-        inst.initialize(parameters)
-        return inst
-
-    yield _open
-    for inst in opened:
-        inst.close()
-
-
 def closed_loop(plant, controller, inputs, steps, h):
     """Gauss-Seidel sampled loop; returns the plant and controller outputs at each step."""
     outs = controller.names("output")

@@ -157,18 +157,8 @@ def test_bad_velocity_parameters_are_refused(bad, message):
 # -- the FMU, through fmpy --
 
 @pytest.fixture
-def open_pi(fmu_paths):
-    opened = []
-
-    def _open(**parameters):
-        inst = FmuInstance(fmu_paths["PiPbc"], f"PiPbc_velocity{len(opened)}")
-        opened.append(inst)
-        inst.initialize(parameters)
-        return inst
-
-    yield _open
-    for inst in opened:
-        inst.close()
+def open_pi(open_fmu):
+    return lambda **parameters: open_fmu("PiPbc", parameters=parameters)
 
 
 #: Variable communication steps [s], repeated.
