@@ -48,6 +48,7 @@ interrupt leaves either the old state or the new one.
 """
 import copy
 import dataclasses
+import functools
 import json
 import math
 import operator
@@ -100,10 +101,10 @@ class GlueSlave(fmi.Slave):
         self.state_attributes.append("now")
         self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
         self._pending = ""  # the call it arrived in, until a doStep has reported it
-        self._outputs = None  # every output, computed on the first read after a change (see :meth:`output`)
+        self._outputs = None  # per output group, its values once computed after a change (see :meth:`output`)
         self._output_index = {}  # value reference -> position of each output
         self._input_index = {}  # value reference -> name of each input (of declare_signals)
-        self._read_plans = {}  # tuple of value references -> their output positions, or () (see _guarded_getter)
+        self._read_plans = {}  # tuple of value references -> (group, place) of each, or () (see _guarded_getter)
         self._write_plans = {}  # tuple of value references -> their input names, or () (see _guarded_setter)
         self._nonfinite = set()  # outputs last seen non-finite (logged when they become so)
         self._revision = 0  # bumped whenever the internal state changes
@@ -177,9 +178,9 @@ class GlueSlave(fmi.Slave):
         self._outputs = None
 
     def _read_plan(self, key):
-        """The output positions of the value references ``key``, or () unless all are outputs (for the getter)."""
-        index = self._output_index
-        plan = tuple(index[vr] for vr in key) if key and all(vr in index for vr in key) else ()
+        """``(group, place in it)`` of each value reference of ``key``, or () unless all are outputs (for the getter)."""
+        index, places = self._output_index, self._output_layout()[1]
+        plan = tuple(places[index[vr]] for vr in key) if key and all(vr in index for vr in key) else ()
         if len(self._read_plans) < 256:  # a host reads a few sets of variables, over and over
             self._read_plans[key] = plan
         return plan
@@ -198,7 +199,7 @@ class GlueSlave(fmi.Slave):
         return parameter_class(**{f.name: values[f.name] for f in dataclasses.fields(parameter_class)})
 
     def output(self, k):
-        """The k-th output; all of :meth:`compute_outputs` is computed once per change of state or inputs.
+        """The k-th output; its group of :meth:`output_groups` is computed once per change of state or inputs.
 
         Parameters
         ----------
@@ -208,35 +209,73 @@ class GlueSlave(fmi.Slave):
         Returns
         -------
         float
-            Never raises: all outputs are NaN (logged as an error) if they cannot be computed, and an
-            output that becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
+            Never raises: all outputs of a group are NaN (logged as an error) if they cannot be computed,
+            and an output that becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
         """
-        values = self._outputs
+        group, place = self._output_layout()[1][k]
+        cache = self._outputs
+        values = None if cache is None else cache[group]
         if values is None:
-            values = self._evaluate_outputs()
-        return values[k]
+            values = self._evaluate_group(group)
+        return values[place]
 
-    def _evaluate_outputs(self):
-        """All outputs as floats, from :meth:`compute_outputs`; kept until the state or an input changes."""
-        try:
-            values = tuple(map(float, self.compute_outputs()))
-        except Exception as error:  # see the module docstring
-            values = (math.nan,) * len(self._output_names)
-            self.log(f"outputs at t = {self.now!r} cannot be computed ({error!r}): all are NaN", Status.error)
-        if self._nonfinite or not math.isfinite(sum(values)):  # a sum is finite only if every term is
-            self._note_nonfinite(values)
-        self._outputs = values
-        return values
+    def output_groups(self):
+        """The outputs in the order of declaration, in groups computed apart: ``((count, compute), ...)``.
+
+        ``compute()`` gives the group's ``count`` values. A read computes only the groups of what it
+        reads, so that a host reading the angles of the plant computes no energy. Default: one group,
+        :meth:`compute_outputs`.
+        """
+        return ((len(self._output_names), self.compute_outputs),)
 
     def compute_outputs(self):
-        """Every output, in the order of declaration (subclasses)."""
-        raise NotImplementedError
+        """Every output, in the order of declaration (subclasses, unless they define :meth:`output_groups`)."""
+        if type(self).output_groups is GlueSlave.output_groups:
+            raise NotImplementedError(f"{type(self).__name__} defines neither compute_outputs nor output_groups")
+        return tuple(value for _, compute in self.output_groups() for value in compute())
 
-    def _note_nonfinite(self, values):
-        bad = {name: v for name, v in zip(self._output_names, values) if not math.isfinite(v)}
+    def _output_layout(self):
+        """``(groups, places, names)``: :meth:`output_groups`, ``(group, place in it)`` of each output
+        position, and the output names of each group."""
+        layout = self.__dict__.get("_layout")
+        if layout is None:
+            groups = self.output_groups()
+            places = tuple((g, k) for g, (count, _) in enumerate(groups) for k in range(count))
+            if len(places) != len(self._output_names):
+                raise ValueError(f"{type(self).__name__}: output_groups give {len(places)} values for "
+                                 f"{len(self._output_names)} outputs")
+            names, first = [], 0
+            for count, _ in groups:
+                names.append(self._output_names[first:first + count])
+                first += count
+            layout = self._layout = (groups, places, names)
+        return layout
+
+    def _evaluate_group(self, group):
+        """The outputs of one group as floats; kept until the state or an input changes."""
+        groups, _, names = self._output_layout()
+        count, compute = groups[group]
+        try:
+            values = tuple(map(float, compute()))
+            if len(values) != count:
+                raise ValueError(f"{len(values)} values for {count} outputs")
+        except Exception as error:  # see the module docstring
+            values = (math.nan,) * count
+            self.log(f"outputs {', '.join(names[group])} at t = {self.now!r} cannot be computed ({error!r}):"
+                     f" they are NaN", Status.error)
+        if self._nonfinite or not math.isfinite(sum(values)):  # a sum is finite only if every term is
+            self._note_nonfinite(names[group], values)
+        cache = self._outputs
+        if cache is None:
+            cache = self._outputs = [None] * len(groups)
+        cache[group] = values
+        return values
+
+    def _note_nonfinite(self, names, values):
+        bad = {name: v for name, v in zip(names, values) if not math.isfinite(v)}
         for name in bad.keys() - self._nonfinite:
             self.log(f"output {name} = {bad[name]!r} at t = {self.now!r} is not finite", Status.warning)
-        self._nonfinite = set(bad)
+        self._nonfinite = (self._nonfinite - set(names)) | set(bad)
 
     def configure(self):
         """Validate parameters and set up the internal state (subclasses); may raise ParameterError."""
@@ -400,6 +439,7 @@ class GlueSlave(fmi.Slave):
     def to_xml(self, model_options=dict()):  # noqa: B006 - signature of pythonfmu
         inputs = [v.name for v in self.vars.values() if v.causality == Causality.input]
         feedthrough = checked_feedthrough(self.feedthrough, inputs, self._output_names)
+        self._output_layout()  # groups that do not cover the outputs fail the build
         root = fmi.model_description(self, feedthrough, lambda: super(GlueSlave, self).to_xml(model_options))
         return complete_description(root, self._units)
 
@@ -428,8 +468,8 @@ def _guarded_getter(name, fallback):
     """The runtime's getter ``name``, which returns ``fallback`` (and logs) for a value it cannot read.
 
     Reals are read on every sample: they skip the runtime's per-variable type checks. A read of
-    outputs only takes them from the outputs computed once per change (:meth:`GlueSlave.output`),
-    by their positions, kept per tuple of value references; any other read of Reals goes through
+    outputs only takes them from their groups, each computed once per change (:meth:`GlueSlave.output`),
+    by their places, kept per tuple of value references; any other read of Reals goes through
     a table of the Real variables' getters (anything else takes the runtime's path).
     """
     base = getattr(fmi.Slave, name)
@@ -443,10 +483,14 @@ def _guarded_getter(name, fallback):
                 if plan is None:
                     plan = self._read_plan(key)
                 if plan:
-                    values = self._outputs
-                    if values is None:
-                        values = self._evaluate_outputs()
-                    return [values[k] for k in plan]
+                    cache, values = self._outputs, []
+                    for group, place in plan:
+                        part = None if cache is None else cache[group]
+                        if part is None:
+                            part = self._evaluate_group(group)
+                            cache = self._outputs
+                        values.append(part[place])
+                    return values
                 getters = self.__dict__.get("_real_getters") or self._tabulate_real_getters()
                 return [float(getters[vr]()) for vr in vrs]
             return base(self, vrs)
@@ -603,8 +647,12 @@ class ControllerSlave(GlueSlave):
     def measurements(self):
         return list(self._read_measurements(self))
 
-    def compute_outputs(self):
-        return interface.outputs(self.law, self._P, self.x_c, self.measurements())
+    def output_groups(self):
+        return tuple((len(signals), functools.partial(self._law_outputs, compute))
+                     for signals, compute in interface.output_groups(self.law))
+
+    def _law_outputs(self, compute):
+        return compute(self._P, self.x_c, self.measurements())
 
     def configure(self):
         self._P = self.build_parameters(self.law.Parameters)

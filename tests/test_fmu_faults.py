@@ -464,18 +464,22 @@ _OVERFLOW = """
 def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
     """getReal of every output after an init whose H overflows (q_l1_0 = 1e308) returns, without fmi2Fatal:
     H = inf, with a warning (fmi2Warning the first time it is seen); a controller output that cannot be
-    computed is NaN, with an error (fmi2Error); an unknown value reference likewise. Each is logged."""
+    computed is NaN, with an error (fmi2Error), and the outputs computed apart from it keep their values;
+    an unknown value reference likewise. Each is logged."""
     done = run_isolated(_OVERFLOW, fmu_file("FlexJointPlant"), fmu_file("PiPbc"))
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])
     plant, ctrl, messages = result["plant"], result["ctrl"], result["messages"]
     assert plant["q_l1"] == "1e+308" and plant["H"] == "inf" and plant["same"]
-    # the outputs are computed once, by the first read: that call reports the warning or the error
-    assert plant["fault"] == "0.0" and plant["statuses"] == [1] + [0] * len(PLANT_OUTPUTS)
+    # each group of outputs is computed once, by the first read of one of them: that call reports the
+    # warning or the error, the later reads (one by one, then all together) do not
+    assert plant["fault"] == "0.0" and plant["statuses"] == [int(n == "H") for n in PLANT_OUTPUTS] + [0]
+    names = [s.name for s in MODELS["PiPbc"].output_signals]
     assert ctrl["H_c"] == "nan" and ctrl["same"]
-    assert ctrl["statuses"][0] == 3 and set(ctrl["statuses"][1:]) == {0}  # before the loader: 0; before that: 4
+    assert all(math.isfinite(float(ctrl[n])) for n in names if n != "H_c")  # the commands do not need H_c
+    assert ctrl["statuses"] == [3 * (n == "H_c") for n in names] + [0]  # before the loader: 0; before that: 4
     assert any("output H = inf" in m for m in messages), messages
-    assert any("[error] outputs at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages
+    assert any("[error] outputs H_c at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages
     assert result["unknown"] == ["[nan, 0.0]", 3] and result["unknown set"] == 3
     assert any("value reference 9999 (no such variable)" in m for m in messages), messages
 

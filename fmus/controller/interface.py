@@ -32,9 +32,31 @@ def velocity_signals(law):
     return getattr(law, "VELOCITY_SIGNALS", ())
 
 
+def output_groups(law):
+    """The controller's outputs in groups that are computed apart: ``((signals, compute), ...)``, in order.
+
+    ``compute(P, x_c, y)`` gives the values of its signals for states ``x_c`` and measurements ``y``:
+    the commands (:func:`control`), the states themselves, H_c (``storage``), and the velocities the law
+    uses, which it takes as the last entries of ``y``, measured or estimated, and reports as they are.
+    """
+    n_v = len(velocity_signals(law))
+    groups = [(COMMANDS, law.control), (law.STATE_SIGNALS, _states), ((H_C,), _storage(law))]
+    if n_v:
+        groups.append((velocity_signals(law), lambda P, x_c, y: y[len(y) - n_v:]))
+    return tuple((signals, compute) for signals, compute in groups if signals)
+
+
+def _states(P, x_c, y):
+    return x_c
+
+
+def _storage(law):
+    return lambda P, x_c, y: (law.storage(P, x_c, y),)
+
+
 def output_signals(law):
     """The controller's outputs: the commands, the states, H_c, the velocities (the order of :func:`outputs`)."""
-    return COMMANDS + law.STATE_SIGNALS + (H_C,) + velocity_signals(law)
+    return tuple(signal for signals, _ in output_groups(law) for signal in signals)
 
 
 def options(law):
@@ -57,10 +79,5 @@ def feedthrough(law):
 
 
 def outputs(law, P, x_c, y):
-    """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y``.
-
-    A law with velocity outputs takes the velocities it uses as the last entries of ``y``, measured
-    or estimated; they are reported as they are.
-    """
-    n_v = len(velocity_signals(law))
-    return (*law.control(P, x_c, y), *x_c, law.storage(P, x_c, y), *y[len(y) - n_v:])
+    """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y`` (:func:`output_groups`)."""
+    return tuple(value for _, compute in output_groups(law) for value in compute(P, x_c, y))

@@ -341,6 +341,16 @@ def measured(P, x, v=None):
 def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``.
 
+    :data:`MEASURED` (the angles, which are the state itself, ``x[0:4]``, and their rates), then
+    :func:`derived_outputs`; the FMU computes the three groups apart, so that a read of the angles
+    alone computes nothing.
+    """
+    return (*measured(P, x), *derived_outputs(P, x, i_m, faulted, mode, tau))
+
+
+def derived_outputs(P, x, i_m, faulted=False, mode=None, tau=None):
+    """The outputs of :data:`OUTPUTS` after :data:`MEASURED`, in order: H, tau, F_f, stuck, fault.
+
     ``faulted`` says that an earlier step applied a non-finite command: ``fault`` stays 1 (the FMU
     latches it); it is also 1 while a command in ``i_m`` is not finite. ``mode`` is the friction mode
     the last step ended in; None takes the one the state and commands imply (:func:`settled_mode`).
@@ -350,8 +360,7 @@ def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     tau = motor_torque(P, *i_m) if tau is None else tau
     mode = settled_mode(P, x, tau, FREE) if mode is None else mode
     stuck = [1.0 if m == friction.STUCK else 0.0 for m in mode]
-    v = velocities(P, x)
-    return (*measured(P, x, v), hamiltonian(P, x, v), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
+    return (hamiltonian(P, x), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
 
 
 def power_flows(P, x, tau, mode=None):

@@ -1,6 +1,7 @@
 """FMU glue of the flexible-joint robot (eq. ``sys``, with motor friction and the amplifier's dead zone)."""
 from ..fmi_glue import Causality, GlueSlave, Status
 from ..numerics import Tolerances
+from ..signals import ANGLES, RATES
 from . import flexjoint, motion
 
 
@@ -26,9 +27,19 @@ class FlexJointPlant(GlueSlave):
     def commands(self):
         return self.i_m1, self.i_m2
 
-    def compute_outputs(self):
+    def output_groups(self):
+        return ((len(ANGLES), self.angles), (len(RATES), self.rates),
+                (len(flexjoint.OUTPUTS) - len(flexjoint.MEASURED), self.derived_outputs))
+
+    def angles(self):
+        return self.x[0:4]
+
+    def rates(self):
+        return flexjoint.velocities(self._P, self.x)
+
+    def derived_outputs(self):
         i_m = self.commands()
-        return flexjoint.outputs(self._P, self.x, i_m, self.faulted, self.motor_mode, self.torques(i_m))
+        return flexjoint.derived_outputs(self._P, self.x, i_m, self.faulted, self.motor_mode, self.torques(i_m))
 
     def torques(self, i_m):
         """:func:`flexjoint.motor_torque` of the commands ``i_m``, once per command values and parameters.
