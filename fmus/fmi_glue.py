@@ -73,6 +73,8 @@ DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001
 #: Set by the builder (orchestrator/fmu/build.py) for the run that writes the model description: the
 #: model's ``version`` (flexcosim's version) and its GUID / instantiationToken (from the sources' digest).
 VERSION_VARIABLE, TOKEN_VARIABLE = "FLEXCOSIM_MODEL_VERSION", "FLEXCOSIM_INSTANTIATION_TOKEN"
+#: The output groups left to compute once all are (see :meth:`GlueSlave._computed`).
+_NO_GROUPS = frozenset()
 #: Serialised in place of a state that cannot be serialised.
 _NOT_A_STATE_BLOB = json.dumps({faults.NOT_A_STATE: "serializeFMUstate could not serialize this state"}).encode()
 
@@ -101,10 +103,11 @@ class GlueSlave(fmi.Slave):
         self.state_attributes.append("now")
         self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
         self._pending = ""  # the call it arrived in, until a doStep has reported it
-        self._outputs = None  # per output group, its values once computed after a change (see :meth:`output`)
+        self._outputs = None  # the outputs, once a read has computed some after a change (see :meth:`output`)
+        self._uncomputed = _NO_GROUPS  # the output groups in _outputs not computed yet
         self._output_index = {}  # value reference -> position of each output
         self._input_index = {}  # value reference -> name of each input (of declare_signals)
-        self._read_plans = {}  # tuple of value references -> (group, place) of each, or () (see _guarded_getter)
+        self._read_plans = {}  # tuple of value references -> (their groups, their positions), or ()
         self._write_plans = {}  # tuple of value references -> their input names, or () (see _guarded_setter)
         self._nonfinite = set()  # outputs last seen non-finite (logged when they become so)
         self._revision = 0  # bumped whenever the internal state changes
@@ -178,9 +181,15 @@ class GlueSlave(fmi.Slave):
         self._outputs = None
 
     def _read_plan(self, key):
-        """``(group, place in it)`` of each value reference of ``key``, or () unless all are outputs (for the getter)."""
-        index, places = self._output_index, self._output_layout()[1]
-        plan = tuple(places[index[vr]] for vr in key) if key and all(vr in index for vr in key) else ()
+        """For the getter: ``(groups, positions)`` of the value references ``key``, or () unless all are outputs.
+
+        ``groups``: the output groups they are in (:meth:`output_groups`); ``positions``: of each output.
+        """
+        index, group_of = self._output_index, self._output_layout()[1]
+        plan = ()
+        if key and all(vr in index for vr in key):
+            positions = tuple(index[vr] for vr in key)
+            plan = (tuple(sorted({group_of[k] for k in positions})), positions)
         if len(self._read_plans) < 256:  # a host reads a few sets of variables, over and over
             self._read_plans[key] = plan
         return plan
@@ -212,63 +221,69 @@ class GlueSlave(fmi.Slave):
             Never raises: all outputs of a group are NaN (logged as an error) if they cannot be computed,
             and an output that becomes non-finite (an overflow to inf, a NaN) is logged as a warning.
         """
-        group, place = self._output_layout()[1][k]
-        cache = self._outputs
-        values = None if cache is None else cache[group]
-        if values is None:
-            values = self._evaluate_group(group)
-        return values[place]
+        group = self._output_layout()[1][k]
+        values = self._outputs
+        if values is None or group in self._uncomputed:
+            values = self._computed((group,))
+        return values[k]
+
+    def compute_outputs(self):
+        """Every output, in the order of declaration (subclasses)."""
+        raise NotImplementedError
 
     def output_groups(self):
-        """The outputs in the order of declaration, in groups computed apart: ``((count, compute), ...)``.
+        """The outputs in the order of declaration, in groups that can be computed apart: ``((count, compute), ...)``.
 
-        ``compute()`` gives the group's ``count`` values. A read computes only the groups of what it
-        reads, so that a host reading the angles of the plant computes no energy. Default: one group,
-        :meth:`compute_outputs`.
+        ``compute()`` gives the group's ``count`` values, the same as :meth:`compute_outputs` gives for
+        them. A read computes only the groups of what it reads, each by its own ``compute``; a read of
+        every group after a change, by :meth:`compute_outputs` (all at once, which shares their work).
+        So a host that reads the plant's angles computes no energy. Default: one group.
         """
         return ((len(self._output_names), self.compute_outputs),)
 
-    def compute_outputs(self):
-        """Every output, in the order of declaration (subclasses, unless they define :meth:`output_groups`)."""
-        if type(self).output_groups is GlueSlave.output_groups:
-            raise NotImplementedError(f"{type(self).__name__} defines neither compute_outputs nor output_groups")
-        return tuple(value for _, compute in self.output_groups() for value in compute())
-
     def _output_layout(self):
-        """``(groups, places, names)``: :meth:`output_groups`, ``(group, place in it)`` of each output
-        position, and the output names of each group."""
+        """``(groups, group of each output position, slice of each group)`` of :meth:`output_groups`, made once."""
         layout = self.__dict__.get("_layout")
         if layout is None:
             groups = self.output_groups()
-            places = tuple((g, k) for g, (count, _) in enumerate(groups) for k in range(count))
-            if len(places) != len(self._output_names):
-                raise ValueError(f"{type(self).__name__}: output_groups give {len(places)} values for "
+            of = tuple(g for g, (count, _) in enumerate(groups) for _ in range(count))
+            if len(of) != len(self._output_names):
+                raise ValueError(f"{type(self).__name__}: output_groups give {len(of)} values for "
                                  f"{len(self._output_names)} outputs")
-            names, first = [], 0
-            for count, _ in groups:
-                names.append(self._output_names[first:first + count])
-                first += count
-            layout = self._layout = (groups, places, names)
+            slices = tuple(slice(of.index(g), of.index(g) + count) for g, (count, _) in enumerate(groups))
+            layout = self._layout = (groups, of, slices)
         return layout
 
-    def _evaluate_group(self, group):
-        """The outputs of one group as floats; kept until the state or an input changes."""
-        groups, _, names = self._output_layout()
-        count, compute = groups[group]
+    def _computed(self, groups):
+        """The outputs (:attr:`_outputs`, all of them in order), with those of ``groups`` computed.
+
+        Until every group is, the values of the :attr:`_uncomputed` ones are NaN placeholders, never read.
+        """
+        values, (parts, _, slices) = self._outputs, self._layout
+        if values is None:
+            if len(groups) == len(parts):
+                self._uncomputed = _NO_GROUPS
+                values = self._outputs = list(self._floats(self.compute_outputs, self._output_names))
+                return values
+            values = self._outputs = [math.nan] * len(self._output_names)
+            self._uncomputed = set(range(len(parts)))
+        for group in self._uncomputed.intersection(groups):
+            values[slices[group]] = self._floats(parts[group][1], self._output_names[slices[group]])
+            self._uncomputed.discard(group)
+        return values
+
+    def _floats(self, compute, names):
+        """``compute()`` as floats, one per name; NaN for each (logged as an error) if it cannot be computed."""
         try:
             values = tuple(map(float, compute()))
-            if len(values) != count:
-                raise ValueError(f"{len(values)} values for {count} outputs")
+            if len(values) != len(names):
+                raise ValueError(f"{len(values)} values for {len(names)} outputs")
         except Exception as error:  # see the module docstring
-            values = (math.nan,) * count
-            self.log(f"outputs {', '.join(names[group])} at t = {self.now!r} cannot be computed ({error!r}):"
-                     f" they are NaN", Status.error)
+            values = (math.nan,) * len(names)
+            self.log(f"outputs {', '.join(names)} at t = {self.now!r} cannot be computed ({error!r}): they are NaN",
+                     Status.error)
         if self._nonfinite or not math.isfinite(sum(values)):  # a sum is finite only if every term is
-            self._note_nonfinite(names[group], values)
-        cache = self._outputs
-        if cache is None:
-            cache = self._outputs = [None] * len(groups)
-        cache[group] = values
+            self._note_nonfinite(names, values)
         return values
 
     def _note_nonfinite(self, names, values):
@@ -483,14 +498,11 @@ def _guarded_getter(name, fallback):
                 if plan is None:
                     plan = self._read_plan(key)
                 if plan:
-                    cache, values = self._outputs, []
-                    for group, place in plan:
-                        part = None if cache is None else cache[group]
-                        if part is None:
-                            part = self._evaluate_group(group)
-                            cache = self._outputs
-                        values.append(part[place])
-                    return values
+                    groups, positions = plan
+                    values = self._outputs
+                    if values is None or self._uncomputed and not self._uncomputed.isdisjoint(groups):
+                        values = self._computed(groups)
+                    return [values[k] for k in positions]
                 getters = self.__dict__.get("_real_getters") or self._tabulate_real_getters()
                 return [float(getters[vr]()) for vr in vrs]
             return base(self, vrs)
@@ -646,6 +658,9 @@ class ControllerSlave(GlueSlave):
 
     def measurements(self):
         return list(self._read_measurements(self))
+
+    def compute_outputs(self):
+        return interface.outputs(self.law, self._P, self.x_c, self.measurements())
 
     def output_groups(self):
         return tuple((len(signals), functools.partial(self._law_outputs, compute))

@@ -71,6 +71,36 @@ def test_pi_controller_is_a_static_law(open_fmu):
     assert ctrl.get(["i_m1", "i_m2", "H_c"]) == pytest.approx([*pi_pbc.control(P, [], y), pi_pbc.storage(P, [], y)])
 
 
+#: Per model, parameters and inputs that make every output group compute something (friction, an estimator).
+GROUP_CASES = {
+    "FlexJointPlant": ({"F_s1": 0.5, "F_c1": 0.4, "dq_l2_0": 0.3}, {"i_m1": 0.3, "i_m2": -0.2}),
+    "SatPbc": ({}, {"q_l1": -0.9, "q_l2": 1.1, "q_m1": -1.03, "q_m2": 0.96}),
+    "SatIntPbc": ({}, {"q_l1": -0.9, "q_l2": 1.1, "q_m1": -1.03, "q_m2": 0.96}),
+    "PiPbc": ({"velocity_source": "filtered"}, {"q_l1": -0.9, "q_l2": 1.1, "q_m1": -1.03, "q_m2": 0.96}),
+}
+
+
+@pytest.mark.parametrize("model", list(GROUP_CASES))
+def test_an_output_read_alone_is_the_one_read_with_all(open_fmu, model):
+    """Each output read on its own (its group computed apart) equals, bit for bit, the same output read
+    with all the others (all computed at once), at the start and after steps with changing inputs."""
+    parameters, inputs = GROUP_CASES[model]
+    together, alone = open_fmu(model, parameters=parameters), open_fmu(model, parameters=parameters)
+    outputs = together.names("output")
+    for k in range(4):
+        values = [v + 0.05 * k for v in inputs.values()]
+        for inst in (together, alone):
+            inst.set(list(inputs), values)
+        all_at_once = together.get(outputs)
+        one_by_one = []
+        for name in outputs:
+            alone.set(list(inputs), values)  # a change: nothing computed is kept
+            one_by_one += alone.get([name])
+        assert repr(one_by_one) == repr(all_at_once)
+        for inst in (together, alone):
+            inst.step(0.01 * k, 0.01)
+
+
 def test_outputs_are_direct_feedthrough(open_fmu):
     ctrl = open_fmu("SatPbc")
     before = ctrl.get(["i_m1"])[0]

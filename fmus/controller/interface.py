@@ -7,6 +7,7 @@ declares the options of the observer that advances the states over a
 communication step.
 """
 import dataclasses
+import functools
 
 from ..parameters import choice, param, require, require_choices
 from ..signals import COMMANDS, H_C
@@ -32,6 +33,7 @@ def velocity_signals(law):
     return getattr(law, "VELOCITY_SIGNALS", ())
 
 
+@functools.cache  # the same tuple of functions for every evaluation
 def output_groups(law):
     """The controller's outputs in groups that are computed apart: ``((signals, compute), ...)``, in order.
 
@@ -80,4 +82,7 @@ def feedthrough(law):
 
 def outputs(law, P, x_c, y):
     """Every output of :func:`output_signals`, in order, for states ``x_c`` and measurements ``y`` (:func:`output_groups`)."""
-    return tuple(value for _, compute in output_groups(law) for value in compute(P, x_c, y))
+    values = []
+    for _, compute in output_groups(law):
+        values += compute(P, x_c, y)
+    return values

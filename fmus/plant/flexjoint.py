@@ -345,22 +345,23 @@ def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     :func:`derived_outputs`; the FMU computes the three groups apart, so that a read of the angles
     alone computes nothing.
     """
-    return (*measured(P, x), *derived_outputs(P, x, i_m, faulted, mode, tau))
+    v = velocities(P, x)
+    return (*measured(P, x, v), *derived_outputs(P, x, i_m, faulted, mode, tau, v))
 
 
-def derived_outputs(P, x, i_m, faulted=False, mode=None, tau=None):
+def derived_outputs(P, x, i_m, faulted=False, mode=None, tau=None, v=None):
     """The outputs of :data:`OUTPUTS` after :data:`MEASURED`, in order: H, tau, F_f, stuck, fault.
 
     ``faulted`` says that an earlier step applied a non-finite command: ``fault`` stays 1 (the FMU
     latches it); it is also 1 while a command in ``i_m`` is not finite. ``mode`` is the friction mode
     the last step ended in; None takes the one the state and commands imply (:func:`settled_mode`).
-    ``tau`` is :func:`motor_torque` of ``i_m``, if the caller has it already.
+    ``tau`` is :func:`motor_torque` of ``i_m``, and ``v`` :func:`velocities` at ``x``, if the caller has them.
     """
     fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
     tau = motor_torque(P, *i_m) if tau is None else tau
     mode = settled_mode(P, x, tau, FREE) if mode is None else mode
     stuck = [1.0 if m == friction.STUCK else 0.0 for m in mode]
-    return (hamiltonian(P, x), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
+    return (hamiltonian(P, x, v), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
 
 
 def power_flows(P, x, tau, mode=None):

@@ -27,6 +27,10 @@ class FlexJointPlant(GlueSlave):
     def commands(self):
         return self.i_m1, self.i_m2
 
+    def compute_outputs(self):
+        i_m = self.commands()
+        return flexjoint.outputs(self._P, self.x, i_m, self.faulted, self.motor_mode, self.torques(i_m))
+
     def output_groups(self):
         return ((len(ANGLES), self.angles), (len(RATES), self.rates),
                 (len(flexjoint.OUTPUTS) - len(flexjoint.MEASURED), self.derived_outputs))

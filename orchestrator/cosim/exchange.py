@@ -41,6 +41,8 @@ class _Part:
         self.last_set = None
         self.at = (0, 0.0)  # its FMI time: (base index, offset [s])
         self.pre_read = False
+        self.linked = []  # the slots of its outputs that feed a connection, read alone by a pre-read
+        self.read_linked = None
         self.timing = None
         self.pending = None
 
@@ -69,6 +71,10 @@ class Exchange:
         for link in system.links:  # read before the exchange if a target comes first in the order
             if position[link.target] < position[link.source]:
                 self.parts[link.source].pre_read = True
+        for part in (p for p in self.parts.values() if p.pre_read):
+            linked = [o for o in part.outputs if (part.name, o) in {(link.source, link.output) for link in system.links}]
+            part.linked = [self.slot[(part.name, o)] for o in linked]
+            part.read_linked = part.inst.real_reader(linked)
         self._checks = {p.name: _checker(p, scenario) for p in self.parts.values()}
         self._timed = [p for p in self.parts.values() if not scenario.component(p.name).timing.ideal]
         self.untimed = [p for p in self.parts.values() if p not in self._timed]
@@ -174,6 +180,15 @@ class Exchange:
                 queue[-1] = self.values[slot]
         return out
 
+    def _pre_read(self, part, own):
+        """Read what ``part`` gives its connections (it is read whole after its inputs are set; see :meth:`exchange`)."""
+        values = self.values
+        for slot, value in zip(part.linked, part.read_linked()):
+            values[slot] = value
+        if own:
+            for slot, queue, _ in part.delayed:
+                queue[-1] = values[slot]
+
     def _begin(self, part):
         """A new communication point of ``part``: each delayed connection from it moves on by one."""
         for _, queue, delay in part.delayed:
@@ -262,9 +277,14 @@ class Exchange:
             for part, _ in samplers:
                 self._set(part, force=True)
         else:
+            # a component that feeds one before it in the order is read first: off the grid whole (it
+            # was just stepped there), on it only what it gives its connections, and whole once its
+            # inputs are set (its other outputs are not computed twice)
             for part in members:
-                if part.pre_read or fresh:
+                if fresh:
                     self._read(part, id(part) in own)
+                elif part.pre_read:
+                    self._pre_read(part, id(part) in own)
             taking = {s.name for s, _ in samplers}
             for part in self.order if samplers else members if len(members) < 2 else self.order:
                 if part.name in taking:
@@ -272,7 +292,7 @@ class Exchange:
                     part.pending = part.read()
                     if not part.timing.computation_delay:
                         self._publish(part)
-                elif part in members and (self._set(part) or not (part.pre_read or fresh)):
+                elif part in members and (self._set(part) or not fresh):
                     self._read(part, id(part) in own)
         if members is due:  # due keeps the order of the scenario, so the first problem named is stable
             for part in due:
