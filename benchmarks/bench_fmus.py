@@ -9,9 +9,17 @@ source tree are built as well and measured alternately with these (this, other; 
 in the same run, so that both see the same load; the median of the ratios of the pairs measured
 back to back is printed beside them. On a shared machine only the ratio means much.
 
+``--instructions`` counts, instead of timing, the machine instructions per sample under valgrind's
+callgrind (the loop of 1.2 s minus that of 0.2 s, so that start-up drops out): the same on a busy
+machine as on an idle one, so that two builds compare to a fraction of a percent. It needs valgrind
+and is about 50 times slower than the loop.
+
 Usage: python benchmarks/bench_fmus.py [--seconds 20] [--repeats 3] [--against /other/checkout/fmus]
+                                       [--instructions]
 """
 import argparse
+import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -77,6 +85,17 @@ def measure(fmu_dir, controller, seconds):
     return float(out[0]), float(out[1])
 
 
+def instructions(fmu_dir, controller, h=1e-3):
+    """Machine instructions per sample of the bare loop (callgrind), from 0.2 s to 1.2 s of simulated time."""
+    counts = []
+    for seconds in (0.2, 1.2):
+        done = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
+                               __file__, "--worker", str(fmu_dir), controller, str(seconds)],
+                              check=True, capture_output=True, text=True)
+        counts.append(int(re.search(r"Collected : (\d+)", done.stderr).group(1)))
+    return (counts[1] - counts[0]) / round(1.0 / h)
+
+
 def build(source_dir, out_dir):
     sys.path.insert(0, str(ROOT))
     from orchestrator.fmu.build import build_all
@@ -90,16 +109,29 @@ def main():
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated time per loop [s] (default 20)")
     parser.add_argument("--repeats", type=int, default=3, help="loops per pair and build; the median is shown")
     parser.add_argument("--against", type=Path, help="another fmus source tree, measured alternately")
+    parser.add_argument("--instructions", action="store_true",
+                        help="count instructions per sample under valgrind instead of timing the loop")
     parser.add_argument("--worker", nargs=3, metavar=("DIR", "CONTROLLER", "SECONDS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         cost, q_end = bare_loop(args.worker[0], args.worker[1], float(args.worker[2]))
         print(cost, repr(q_end))
         return
+    if args.instructions and not shutil.which("valgrind"):
+        parser.error("--instructions needs valgrind on the PATH")
     with tempfile.TemporaryDirectory() as tmp:
         builds = {"this": build(ROOT / "fmus", Path(tmp) / "this")}
         if args.against:
             builds["against"] = build(args.against.resolve(), Path(tmp) / "against")
+        if args.instructions:
+            print("bare fmpy Gauss-Seidel loop, instructions per 1 ms sample (callgrind, 0.2 s to 1.2 s)")
+            for controller in CONTROLLERS:
+                counts = {name: instructions(fmu_dir, controller) for name, fmu_dir in builds.items()}
+                line = f"  FlexJointPlant + {controller:<10} {counts['this']:9.0f}"
+                if args.against:
+                    line += f"   against {counts['against']:9.0f}   ratio {counts['this'] / counts['against']:6.3f}"
+                print(line)
+            return
         costs = {(name, c): [] for name in builds for c in CONTROLLERS}
         ends = {}
         for repeat in range(args.repeats):
