@@ -10,20 +10,23 @@ in the same run, so that both see the same load; the median of the ratios of the
 back to back is printed beside them. On a shared machine only the ratio means much.
 
 ``--instructions`` counts, instead of timing, the machine instructions per sample under valgrind's
-callgrind (the loop of 1.2 s minus that of 0.2 s, so that start-up drops out): the same on a busy
-machine as on an idle one, so that two builds compare to a fraction of a percent. It needs valgrind
-and is about 50 times slower than the loop.
+callgrind: the loop of 5.2 s minus that of 0.2 s (5000 samples), so that start-up drops out, with a
+fixed hash seed. A busy machine does not change the count; what is left is the start-up's own spread
+(about 2e7 instructions between runs, some 0.7 % of the 5000 samples), so two builds compare to about
+1 %. It needs valgrind; each count takes about half a minute, two at a time.
 
 Usage: python benchmarks/bench_fmus.py [--seconds 20] [--repeats 3] [--against /other/checkout/fmus]
                                        [--instructions]
 """
 import argparse
+import os
 import re
 import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,15 +88,19 @@ def measure(fmu_dir, controller, seconds):
     return float(out[0]), float(out[1])
 
 
+#: The two loop lengths [s] whose instruction counts are subtracted (:func:`instructions`).
+COUNTED = (0.2, 5.2)
+
+
 def instructions(fmu_dir, controller, h=1e-3):
-    """Machine instructions per sample of the bare loop (callgrind), from 0.2 s to 1.2 s of simulated time."""
+    """Machine instructions per sample of the bare loop (callgrind), from 0.2 s to 5.2 s of simulated time."""
     counts = []
-    for seconds in (0.2, 1.2):
+    for seconds in COUNTED:
         done = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
                                __file__, "--worker", str(fmu_dir), controller, str(seconds)],
-                              check=True, capture_output=True, text=True)
+                              check=True, capture_output=True, text=True, env=dict(os.environ, PYTHONHASHSEED="0"))
         counts.append(int(re.search(r"Collected : (\d+)", done.stderr).group(1)))
-    return (counts[1] - counts[0]) / round(1.0 / h)
+    return (counts[1] - counts[0]) / round((COUNTED[1] - COUNTED[0]) / h)
 
 
 def build(source_dir, out_dir):
@@ -124,9 +131,10 @@ def main():
         if args.against:
             builds["against"] = build(args.against.resolve(), Path(tmp) / "against")
         if args.instructions:
-            print("bare fmpy Gauss-Seidel loop, instructions per 1 ms sample (callgrind, 0.2 s to 1.2 s)")
+            print("bare fmpy Gauss-Seidel loop, instructions per 1 ms sample (callgrind, 0.2 s to 5.2 s)")
             for controller in CONTROLLERS:
-                counts = {name: instructions(fmu_dir, controller) for name, fmu_dir in builds.items()}
+                with ThreadPoolExecutor(2) as pool:  # the builds side by side: each count runs one process
+                    counts = dict(zip(builds, pool.map(lambda d: instructions(d, controller), builds.values())))
                 line = f"  FlexJointPlant + {controller:<10} {counts['this']:9.0f}"
                 if args.against:
                     line += f"   against {counts['against']:9.0f}   ratio {counts['this'] / counts['against']:6.3f}"

@@ -73,8 +73,6 @@ DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001
 #: Set by the builder (orchestrator/fmu/build.py) for the run that writes the model description: the
 #: model's ``version`` (flexcosim's version) and its GUID / instantiationToken (from the sources' digest).
 VERSION_VARIABLE, TOKEN_VARIABLE = "FLEXCOSIM_MODEL_VERSION", "FLEXCOSIM_INSTANTIATION_TOKEN"
-#: The output groups left to compute once all are (see :meth:`GlueSlave._computed`).
-_NO_GROUPS = frozenset()
 #: Serialised in place of a state that cannot be serialised.
 _NOT_A_STATE_BLOB = json.dumps({faults.NOT_A_STATE: "serializeFMUstate could not serialize this state"}).encode()
 
@@ -104,7 +102,7 @@ class GlueSlave(fmi.Slave):
         self.interrupted = False  # a KeyboardInterrupt arrived inside one of this instance's FMI calls
         self._pending = ""  # the call it arrived in, until a doStep has reported it
         self._outputs = None  # the outputs, once a read has computed some after a change (see :meth:`output`)
-        self._uncomputed = _NO_GROUPS  # the output groups in _outputs not computed yet
+        self._uncomputed = set()  # the output groups whose values in _outputs are placeholders
         self._output_index = {}  # value reference -> position of each output
         self._input_index = {}  # value reference -> name of each input (of declare_signals)
         self._read_plans = {}  # tuple of value references -> (their groups, their positions), or ()
@@ -250,26 +248,43 @@ class GlueSlave(fmi.Slave):
             if len(of) != len(self._output_names):
                 raise ValueError(f"{type(self).__name__}: output_groups give {len(of)} values for "
                                  f"{len(self._output_names)} outputs")
-            slices = tuple(slice(of.index(g), of.index(g) + count) for g, (count, _) in enumerate(groups))
-            layout = self._layout = (groups, of, slices)
+            ends = [0]
+            for count, _ in groups:
+                ends.append(ends[-1] + count)
+            layout = self._layout = (groups, of, tuple(map(slice, ends[:-1], ends[1:])))
         return layout
 
     def _computed(self, groups):
         """The outputs (:attr:`_outputs`, all of them in order), with those of ``groups`` computed.
 
         Until every group is, the values of the :attr:`_uncomputed` ones are NaN placeholders, never read.
+        ``_uncomputed`` is always set before the placeholders are stored, so that an interrupt between
+        the two leaves nothing a later read takes for a value.
         """
-        values, (parts, _, slices) = self._outputs, self._layout
+        parts, _, slices = self._output_layout()
+        values, names = self._outputs, self._output_names
         if values is None:
-            if len(groups) == len(parts):
-                self._uncomputed = _NO_GROUPS
-                values = self._outputs = list(self._floats(self.compute_outputs, self._output_names))
-                return values
-            values = self._outputs = [math.nan] * len(self._output_names)
             self._uncomputed = set(range(len(parts)))
+            every = self._all_at_once() if len(groups) == len(parts) else None
+            values = self._outputs = [math.nan] * len(names) if every is None else every
+            if every is not None:
+                self._uncomputed.clear()
         for group in self._uncomputed.intersection(groups):
-            values[slices[group]] = self._floats(parts[group][1], self._output_names[slices[group]])
+            values[slices[group]] = self._floats(parts[group][1], names[slices[group]])
             self._uncomputed.discard(group)
+        return values
+
+    def _all_at_once(self):
+        """:meth:`compute_outputs` as a list of floats, or None if it fails (each group is then computed apart,
+        so that only the group that fails is NaN, as when the groups are read one by one)."""
+        try:
+            values = list(map(float, self.compute_outputs()))
+        except Exception:  # noqa: BLE001 - the groups, computed apart, name what fails
+            return None
+        if len(values) != len(self._output_names):
+            return None
+        if self._nonfinite or not math.isfinite(sum(values)):  # a sum is finite only if every term is
+            self._note_nonfinite(self._output_names, values)
         return values
 
     def _floats(self, compute, names):

@@ -80,24 +80,30 @@ GROUP_CASES = {
 }
 
 
+@pytest.mark.parametrize("fmi", (2, 3))
 @pytest.mark.parametrize("model", list(GROUP_CASES))
-def test_an_output_read_alone_is_the_one_read_with_all(open_fmu, model):
+def test_an_output_read_alone_is_the_one_read_with_all(open_fmu, fmu3_root, model, fmi):
     """Each output read on its own (its group computed apart) equals, bit for bit, the same output read
-    with all the others (all computed at once), at the start and after steps with changing inputs."""
+    with all the others (all computed at once), and the outputs read half first, then the rest without
+    a change between (some groups apart, then the others), at the start and after steps with changing
+    inputs."""
     parameters, inputs = GROUP_CASES[model]
-    together, alone = open_fmu(model, parameters=parameters), open_fmu(model, parameters=parameters)
+    path = fmu3_root / "fmi3" / f"{model}.fmu" if fmi == 3 else None
+    together, alone, halves = (open_fmu(model, parameters=parameters, path=path) for _ in range(3))
     outputs = together.names("output")
     for k in range(4):
         values = [v + 0.05 * k for v in inputs.values()]
-        for inst in (together, alone):
+        for inst in (together, alone, halves):
             inst.set(list(inputs), values)
         all_at_once = together.get(outputs)
         one_by_one = []
         for name in outputs:
             alone.set(list(inputs), values)  # a change: nothing computed is kept
             one_by_one += alone.get([name])
-        assert repr(one_by_one) == repr(all_at_once)
-        for inst in (together, alone):
+        half = len(outputs) // 2
+        in_halves = halves.get(outputs[half:]) + halves.get(outputs[:half])
+        assert repr(one_by_one) == repr(all_at_once) == repr(in_halves[-half:] + in_halves[:-half])
+        for inst in (together, alone, halves):
             inst.step(0.01 * k, 0.01)
 
 

@@ -439,14 +439,16 @@ _OVERFLOW = """
                                                  values)
         return list(values), status
 
-    for inst in (plant, ctrl):
+    for inst, change in ((plant, ("i_m1", 0.0)), (ctrl, ("q_m1", 1e200))):  # 1e200: H_c = K_I/2 (q_m1 - q_ref)^2 overflows
         names = inst.names("output")
-        if inst is ctrl:
-            inst.set(["q_m1"], [1e200])  # H_c = K_I/2 (q_m1 - q_ref)^2 overflows
+        inst.set([change[0]], [change[1]])
         one_by_one = [get(inst, inst.refs([n])) for n in names]
         together, status = get(inst, inst.refs(names))
+        inst.set([change[0]], [change[1]])  # a change: all read at once, nothing kept from before
+        fresh, fresh_status = get(inst, inst.refs(names))
         result[inst.name] = dict(zip(names, map(repr, together)), same=repr([v[0][0] for v in one_by_one]) == repr(together),
-                                 statuses=[v[1] for v in one_by_one] + [status])
+                                 statuses=[v[1] for v in one_by_one] + [status], fresh=repr(fresh) == repr(together),
+                                 fresh_status=fresh_status)
     values, status = get(plant, [9999, plant.refs(["q_l2"])[0]])  # a value reference that does not exist: NaN
     result["unknown"] = [repr(values), status]
     try:  # and the setter skips it
@@ -478,8 +480,11 @@ def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
     assert ctrl["H_c"] == "nan" and ctrl["same"]
     assert all(math.isfinite(float(ctrl[n])) for n in names if n != "H_c")  # the commands do not need H_c
     assert ctrl["statuses"] == [3 * (n == "H_c") for n in names] + [0]  # before the loader: 0; before that: 4
+    # all read at once after a change: the same values, and the same group alone in error (H stays inf, seen already)
+    assert plant["fresh"] and ctrl["fresh"] and (plant["fresh_status"], ctrl["fresh_status"]) == (0, 3)
     assert any("output H = inf" in m for m in messages), messages
     assert any("[error] outputs H_c at t = 0.0 cannot be computed (OverflowError" in m for m in messages), messages
+    assert not any("cannot be computed" in m and "i_m1" in m for m in messages), messages  # only H_c's group failed
     assert result["unknown"] == ["[nan, 0.0]", 3] and result["unknown set"] == 3
     assert any("value reference 9999 (no such variable)" in m for m in messages), messages
 
@@ -521,3 +526,63 @@ def test_a_fixed_parameter_set_after_initialisation_is_refused(fmu_paths, model)
             inst.set([name], [-3.0])
         assert inst.get([name]) == before
         assert any("after initialisation refused: a fixed parameter" in m and name in m for m in inst.messages)
+
+
+_INTERRUPTED_READS = """
+    import importlib, math, sys, zipfile
+    from pathlib import Path
+
+    unzipped = Path(sys.argv[2])
+    zipfile.ZipFile(sys.argv[1]).extractall(unzipped)
+    resources = unzipped / "resources"
+    sys.path.insert(0, str(resources))
+    entry = importlib.import_module((resources / "slavemodule.txt").read_text().strip())
+    slave_class = next(getattr(entry, n) for n in sys.argv[3:])
+    code = slave_class._computed.__code__
+    lines = sorted({line for _, _, line in code.co_lines() if line})
+
+    def fresh():
+        slave = slave_class(instance_name="p", resources=str(resources))
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        slave.set_real([v.value_reference for v in slave.vars.values() if v.causality.name == "input"], [0.3, -0.2])
+        return slave
+
+    outputs = [v.value_reference for v in fresh().vars.values() if v.causality.name == "output"]
+    truth = fresh().get_real(outputs)
+    bad = []
+    for line in lines:
+        for first in (outputs[:4], outputs):  # some groups, then all; all at once
+            slave, armed = fresh(), [True]
+
+            def tracer(frame, event, arg):
+                if frame.f_code is code:
+                    def local(frame, event, arg):
+                        if event == "line" and frame.f_lineno == line and armed[0]:
+                            armed[0] = False
+                            raise KeyboardInterrupt
+                        return local
+                    return local
+                return None
+
+            sys.settrace(tracer)
+            try:
+                got = slave.get_real(first)  # caught: the getter reads them again, one by one
+            finally:
+                sys.settrace(None)
+            later = slave.get_real(outputs)
+            if repr(got) != repr(truth[:len(got)]) or repr(later) != repr(truth):
+                bad.append((line, len(first), got, later))
+    print(len(lines), bad)
+"""
+
+
+def test_an_interrupt_inside_an_output_computation_leaves_no_placeholder(fmu_paths, tmp_path):
+    """A KeyboardInterrupt raised at each line in turn of the glue's output computation (an FMU's Python
+    run outside the runtime, so that it can be raised there): the interrupted read still returns the
+    right values, and so does every later read; no NaN placeholder is ever taken for a value."""
+    done = run_isolated(_INTERRUPTED_READS, fmu_paths["FlexJointPlant"], tmp_path / "plant", "FlexJointPlant")
+    assert done.returncode == 0, done.stderr[-2000:]
+    count, bad = done.stdout.split(" ", 1)
+    assert int(count) > 5 and bad.strip() == "[]", done.stdout

@@ -71,8 +71,9 @@ class Exchange:
         for link in system.links:  # read before the exchange if a target comes first in the order
             if position[link.target] < position[link.source]:
                 self.parts[link.source].pre_read = True
+        sources = {(link.source, link.output) for link in system.links}
         for part in (p for p in self.parts.values() if p.pre_read):
-            linked = [o for o in part.outputs if (part.name, o) in {(link.source, link.output) for link in system.links}]
+            linked = [o for o in part.outputs if (part.name, o) in sources]
             part.linked = [self.slot[(part.name, o)] for o in linked]
             part.read_linked = part.inst.real_reader(linked)
         self._checks = {p.name: _checker(p, scenario) for p in self.parts.values()}

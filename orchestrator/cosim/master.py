@@ -10,11 +10,12 @@ before it communicates there, over the whole interval since its last one.
 Exchange at a communication point t (the components that communicate there):
 
 ``gauss-seidel``
-    each component's outputs are read; then, component by component in the
-    order of :mod:`orchestrator.cosim.graph` (a source whose output depends
-    directly on its inputs comes before the components it feeds), its inputs
-    are set from the values its sources give now, and, if an input changed,
-    its outputs are read again. So a direct-feedthrough output reaches its
+    component by component in the order of :mod:`orchestrator.cosim.graph` (a
+    source whose output depends directly on its inputs comes before the
+    components it feeds), its inputs are set from the values its sources give
+    now, and its outputs are read. A component that feeds one before it in the
+    order is first read for what it gives its connections (off the grid, where
+    it was just stepped, whole). So a direct-feedthrough output reaches its
     targets at the same t; the scenario's order of components does not matter.
 ``jacobi`` (as libcosim's fixed-step algorithm)
     each component's outputs are read, then every input is set from these
