@@ -440,6 +440,38 @@ def test_a_sigterm_that_finds_a_worker_between_runs_is_passed_on_to_the_sweep():
     assert done.stdout.split() == ["True", "True"]
 
 
+ORPHANED_WORKER = """
+import ctypes, os, signal, subprocess, sys, time
+ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER: orphans below come here
+got = []
+signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+worker = ("import sys, time; from orchestrator.experiments import worker; worker.forward_sigterm(); "
+          "print('ready', flush=True); time.sleep(30)")
+middle = ("import subprocess, sys; w = subprocess.Popen([sys.executable, '-c', sys.argv[1]], stdout=subprocess.PIPE, "
+          "stderr=subprocess.DEVNULL); "
+          "w.stdout.readline(); print(w.pid, flush=True)")  # the worker's sweep: it leaves it at once
+pid = int(subprocess.run([sys.executable, "-c", middle, worker], capture_output=True, text=True).stdout)
+os.kill(pid, signal.SIGTERM)  # the orphan, now this process's child
+deadline, status = time.monotonic() + 10, None
+while status is None and time.monotonic() < deadline:
+    done, raw = os.waitpid(pid, os.WNOHANG)
+    status = raw if done else None
+    time.sleep(0.02)
+if status is None:
+    os.kill(pid, signal.SIGKILL)
+print(status is not None and os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, got == [])
+"""
+
+
+def test_a_sigterm_to_a_worker_whose_sweep_is_gone_reaches_nobody_else():
+    """An orphaned worker (its sweep ended; adopted by a subreaper) ends of SIGTERM as by default, and does not
+    send it on to its new parent (before: the subreaper got it, which on a desktop is the session manager)."""
+    done = subprocess.run([sys.executable, "-c", ORPHANED_WORKER], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60, start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True"]
+
+
 @pytest.mark.parametrize("manifest", ["[1]", "null", "{not json", '{"name": 3}'])
 def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, fmu_dir, manifest):
     from orchestrator.errors import FlexcosimError

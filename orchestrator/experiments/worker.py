@@ -184,9 +184,20 @@ def forward_sigterm():
     By default the signal would end the process, which its pool reports as a
     dead worker; a worker may also get no further run to stop. During a run
     :func:`work` takes the signal itself and returns :class:`Interrupted`, so
-    a SIGTERM to a worker stops the sweep either way.
+    a SIGTERM to a worker stops the sweep either way. A worker whose sweep is
+    gone (adopted by init or a subreaper, such as a session manager) ends as
+    the signal's default would: the signal must never reach whoever adopted it.
     """
-    signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getppid(), signum))
+    sweep = os.getppid()
+
+    def forward(signum, frame):
+        if os.getppid() == sweep:
+            os.kill(sweep, signum)
+        else:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    signal.signal(signal.SIGTERM, forward)
 
 
 def work(spec, blobs=None):
