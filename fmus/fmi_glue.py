@@ -499,7 +499,7 @@ def _guarded_getter(name, fallback):
 
     Reals are read on every sample: they skip the runtime's per-variable type checks. A read of
     outputs only takes them from their groups, each computed once per change (:meth:`GlueSlave.output`),
-    by their places, kept per tuple of value references; any other read of Reals goes through
+    by their positions, kept per tuple of value references; any other read of Reals goes through
     a table of the Real variables' getters (anything else takes the runtime's path).
     """
     base = getattr(fmi.Slave, name)

@@ -342,8 +342,8 @@ def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     """Every output of :data:`OUTPUTS`, in order, at state ``x`` with commands ``i_m = (i_m1, i_m2)``.
 
     :data:`MEASURED` (the angles, which are the state itself, ``x[0:4]``, and their rates), then
-    :func:`derived_outputs`; the FMU computes the three groups apart, so that a read of the angles
-    alone computes nothing.
+    :func:`derived_outputs`; the FMU can compute the three groups apart, so that a read of the
+    angles alone computes nothing.
     """
     v = velocities(P, x)
     return (*measured(P, x, v), *derived_outputs(P, x, i_m, faulted, mode, tau, v))
