@@ -440,6 +440,34 @@ def test_a_sigterm_that_finds_a_worker_between_runs_is_passed_on_to_the_sweep():
     assert done.stdout.split() == ["True", "True"]
 
 
+BROKEN_POOL = """
+import os, signal, time
+from orchestrator.experiments import executors
+got, lost = [], []
+signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
+for trial in range(4):  # the forwarded signal came in about 1 of 3 trials
+    with executors.open_backend(2, None, None, None) as backend:
+        backend.executor.submit(os.getpid).result(timeout=60)
+        victim = next(iter(backend.executor._processes.values()))
+        os.kill(victim.pid, signal.SIGKILL)  # the pool breaks and ends the other worker itself
+        deadline = time.monotonic() + 10
+        while backend.lost() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        lost.append(backend.lost() == f"process {victim.pid} killed by SIGKILL")
+    time.sleep(0.5)
+print(all(lost), got == [])
+"""
+
+
+def test_a_broken_pool_ending_its_workers_sends_the_sweep_no_sigterm():
+    """A worker killed: the pool ends the others itself. They must not take that for a SIGTERM from outside and
+    pass it on to the sweep (before, the sweep's own process got SIGTERM: run in pytest, it ended pytest)."""
+    done = subprocess.run([sys.executable, "-c", BROKEN_POOL], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True"]
+
+
 ORPHANED_WORKER = """
 import ctypes, os, signal, subprocess, sys, time
 ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER: orphans below come here

@@ -188,7 +188,7 @@ def _process_pool(jobs):
 
 
 def _start_workers(pool, jobs):
-    """Start every worker now, with SIGINT blocked in this thread while they are spawned.
+    """Start every worker now, with SIGINT blocked in this thread while they are spawned; the pool ends them with SIGKILL.
 
     A worker ignores Ctrl-C only once its initializer has run, after a second
     or so of imports; a Ctrl-C before that would end it with a traceback. A
@@ -201,6 +201,10 @@ def _start_workers(pool, jobs):
             pool.submit(os.getpid)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    for process in (pool._processes or {}).values():  # the executor has no public handle on them
+        # a worker passes a SIGTERM on to the sweep (worker.forward_sigterm), so the only SIGTERM it may get
+        # is one from outside: the pool's own end of a broken pool (terminate_broken) kills the others instead
+        process.terminate = process.kill
 
 
 def _kill(pool):
