@@ -42,9 +42,28 @@ def rk4_step(f, x, h):
     return [x[i] + w1 * k1[i] + w2 * k2[i] + w2 * k3[i] + w1 * k4[i] for i in n]
 
 
+def rk4_substeps(duration, max_step):
+    """How many equal RK4 sub-steps :func:`rk4_integrate` takes over ``duration``.
+
+    Parameters
+    ----------
+    duration : float
+        The interval to integrate over [s].
+    max_step : float
+        The longest sub-step [s].
+
+    Returns
+    -------
+    int
+        ``ceil(duration / max_step)``, at least 1. A ratio that rounding puts up to 1e-9 above a
+        whole number counts as that number: 0.0015 s in sub-steps of 0.0003 s is 5, not 6.
+    """
+    return max(1, math.ceil(duration / max_step - 1e-9))
+
+
 def rk4_integrate(f, x, duration, max_step):
-    """Integrate over ``duration`` in equal RK4 sub-steps no longer than ``max_step``."""
-    n = max(1, math.ceil(duration / max_step - 1e-9))
+    """Integrate over ``duration`` in :func:`rk4_substeps` equal RK4 sub-steps no longer than ``max_step``."""
+    n = rk4_substeps(duration, max_step)
     h = duration / n
     for _ in range(n):
         x = rk4_step(f, x, h)

@@ -4,7 +4,7 @@ import math
 import pytest
 
 from fmus.numerics import (IntegrationError, Tolerances, bracketed_root, dopri5_hybrid, dopri5_integrate, euler_step,
-                           rk4_integrate)
+                           rk4_integrate, rk4_substeps)
 
 
 def oscillator(x):
@@ -30,6 +30,15 @@ def test_rk4_integrate_sub_steps_respect_max_step():
     calls = []
     rk4_integrate(lambda x: calls.append(1) or [0.0], [0.0], 0.0105, 1e-3)
     assert len(calls) == 4 * 11
+
+
+@pytest.mark.parametrize("duration, max_step, count", [(0.0105, 1e-3, 11), (0.0015, 3e-4, 5), (1e-4, 1e-3, 1),
+                                                       (5e-3, 1e-3, 5)])
+def test_rk4_substeps_is_the_count_rk4_integrate_takes(duration, max_step, count):
+    """0.0015 / 3e-4 is 5.000000000000001 in floating point: still 5 sub-steps."""
+    calls = []
+    rk4_integrate(lambda x: calls.append(1) or [0.0], [0.0], duration, max_step)
+    assert rk4_substeps(duration, max_step) == count == len(calls) // 4
 
 
 @pytest.mark.parametrize("duration", [1e-3, 0.37, 5.0])

@@ -8,11 +8,12 @@ samples, a computation delay of a fraction of a sample, and a measurement
 delay of whole samples. :mod:`orchestrator.analysis.sampled_data` re-exports
 them and does the linearisation, the radius and the stability scan.
 """
-import math
 import numbers
 
 import numpy as np
 from scipy.linalg import expm
+
+from fmus.numerics import rk4_substeps
 
 
 def zoh(A, B, h):
@@ -82,7 +83,7 @@ def controller_map(A_c, B_c, h, method, max_step):
     """``(A_d, B_d)`` of one controller step of length h, as the FMU computes it.
 
     x_c(t + h) = A_d x_c(t) + B_d y with y held over the step: one explicit
-    Euler update, or n = ceil(h / max_step) RK4 sub-steps of length h/n.
+    Euler update, or n = :func:`fmus.numerics.rk4_substeps` RK4 sub-steps of length h/n.
 
     Parameters
     ----------
@@ -109,7 +110,7 @@ def controller_map(A_c, B_c, h, method, max_step):
     I = np.eye(n)
     if method == "euler":
         return I + h * A_c, h * B_c
-    steps = max(1, math.ceil(h / max_step - 1e-9))
+    steps = rk4_substeps(h, max_step)
     Z = A_c * (h / steps)
     R = I + Z @ (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2)  # RK4 on a linear system: Taylor to 4th order
     S = (h / steps) * (I + Z @ (I + Z @ (I + Z / 4) / 3) / 2) @ B_c
