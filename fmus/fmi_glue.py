@@ -48,10 +48,8 @@ interrupt leaves either the old state or the new one.
 """
 import copy
 import dataclasses
-import functools
 import json
 import math
-import operator
 import os
 import signal
 import threading
@@ -60,8 +58,6 @@ from xml.etree.ElementTree import Element
 from . import faults
 from . import fmi_backend as fmi
 from . import runtime_state, units
-from .controller import interface
-from .numerics import euler_step, rk4_integrate
 from .signals import checked_feedthrough
 
 Causality, Status = fmi.Causality, fmi.Status
@@ -647,58 +643,3 @@ def _guard_sigint():
     except Exception:  # noqa: BLE001 - a host that forbids it keeps its handler as it is
         pass
 
-
-class ControllerSlave(GlueSlave):
-    """A controller FMU around a law module of :mod:`fmus.controller`.
-
-    Outputs are computed from the current inputs and states when they are
-    read (direct feedthrough), once per change of either. ``do_step``
-    advances the states over the step with the inputs held, as
-    ``observer_method`` says.
-    """
-
-    law = None  # the law module, set by each FMU class
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        law = self.law
-        self.declare_parameters(*interface.fmu_parameters(law))
-        self._P = law.Parameters()
-        self.declare_signals(law.INPUT_SIGNALS, Causality.input)
-        self._read_measurements = operator.attrgetter(*law.INPUTS)  # the inputs, in the law's order, as a tuple
-        self.x_c = [0.0] * len(law.STATES)
-        self.state_attributes.append("x_c")
-        self.declare_signals(interface.output_signals(law), Causality.output)
-        self.feedthrough = interface.feedthrough(law)
-
-    def measurements(self):
-        return list(self._read_measurements(self))
-
-    def compute_outputs(self):
-        return interface.outputs(self.law, self._P, self.x_c, self.measurements())
-
-    def output_groups(self):
-        return tuple((len(signals), functools.partial(self._law_outputs, compute))
-                     for signals, compute in interface.output_groups(self.law))
-
-    def _law_outputs(self, compute):
-        return compute(self._P, self.x_c, self.measurements())
-
-    def configure(self):
-        self._P = self.build_parameters(self.law.Parameters)
-        for options in interface.options(self.law):
-            self.build_parameters(options)
-
-    def derived(self, values):
-        for options in interface.options(self.law):
-            self.build_parameters(options, values)
-        return {"_P": self.build_parameters(self.law.Parameters, values)}
-
-    def advance(self, current_time, step_size):
-        if not self.law.STATES:
-            return {}, Status.ok
-        y, state_derivative, P = self.measurements(), self.law.state_derivative, self._P
-        f = lambda x: state_derivative(P, x, y)  # noqa: E731
-        if self.observer_method == "euler":
-            return {"x_c": euler_step(f, self.x_c, step_size)}, Status.ok
-        return {"x_c": rk4_integrate(f, self.x_c, step_size, self.max_step)}, Status.ok

@@ -7,9 +7,9 @@ memory is FMU state: ``estimator_started``, ``q_prev``, ``h_prev`` and ``z_v``
 angles held over it. With ``"measured"`` it stays as it started.
 """
 from ..faults import StateError
-from ..fmi_glue import ControllerSlave
 from ..signals import ANGLES
 from . import pi_pbc
+from .slave import ControllerSlave
 
 #: The FMU-state attribute of each field of :class:`pi_pbc.Memory`, in its order.
 MEMORY_ATTRIBUTES = ("estimator_started", "q_prev", "h_prev", "z_v")

@@ -1,6 +1,6 @@
 """FMU glue of the saturated PBC with integral-like action of Prop. 3."""
-from ..fmi_glue import ControllerSlave
 from . import sat_int_pbc
+from .slave import ControllerSlave
 
 
 class SatIntPbc(ControllerSlave):

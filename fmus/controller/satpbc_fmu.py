@@ -1,6 +1,6 @@
 """FMU glue of the saturated position-only PBC of Prop. 2."""
-from ..fmi_glue import ControllerSlave
 from . import sat_pbc
+from .slave import ControllerSlave
 
 
 class SatPbc(ControllerSlave):
