@@ -1,6 +1,6 @@
 """What the FMUs do with wrong calls and bad values: the checks and the words (stdlib only).
 
-The FMU glue (:mod:`fmus.fmi_glue`) uses these checks so that every FMI call
+The FMU glue (:mod:`fmus.glue`) uses these checks so that every FMI call
 returns a defined result, and the host (:mod:`orchestrator.cosim.master`)
 reads the same words back from the FMUs' log messages. See
 ``NOTES-fmu-faults.md`` for the status each call returns.

@@ -1,4 +1,4 @@
-"""FMI 2.0 through pythonfmu 0.7: what :mod:`fmus.fmi_glue` needs from an FMI runtime.
+"""FMI 2.0 through pythonfmu 0.7: what :mod:`fmus.glue` needs from an FMI runtime.
 
 The builder bundles this file, or :mod:`fmus.fmi3_backend`, into an FMU as
 ``fmi_backend.py``; the glue is the same for both versions.

@@ -1,4 +1,4 @@
-"""FMI 3.0 through pythonfmu3: what :mod:`fmus.fmi_glue` needs from an FMI runtime.
+"""FMI 3.0 through pythonfmu3: what :mod:`fmus.glue` needs from an FMI runtime.
 
 The builder bundles this file, or :mod:`fmus.fmi2_backend`, into an FMU as
 ``fmi_backend.py``; the glue is the same for both versions.

@@ -98,7 +98,7 @@ def release_at_exit(resources):
                 atexit.register(release_all)
             _LIBRARIES[path] = release  # the CDLL keeps the copy loaded until release_all has run
             return path
-    except Exception:  # noqa: BLE001 - no exception may leave an FMI call (see fmi_glue)
+    except Exception:  # noqa: BLE001 - no exception may leave an FMI call (see fmus.glue.calls)
         pass
     return None
 

@@ -6,7 +6,7 @@ Its variables, units, options and FMU state come from the law's declarations
 import functools
 import operator
 
-from ..fmi_glue import Causality, GlueSlave, Status
+from ..glue.slave import Causality, GlueSlave, Status
 from ..numerics import euler_step, rk4_integrate
 from . import interface
 

@@ -1,5 +1,5 @@
 """FMU glue of the flexible-joint robot (eq. ``sys``, with motor friction and the amplifier's dead zone)."""
-from ..fmi_glue import Causality, GlueSlave, Status
+from ..glue.slave import Causality, GlueSlave, Status
 from ..numerics import Tolerances
 from ..signals import ANGLES, RATES
 from . import flexjoint, motion

@@ -10,7 +10,7 @@ import math
 import random
 
 from ..faults import StateError
-from ..fmi_glue import Causality, GlueSlave, Status
+from ..glue.slave import Causality, GlueSlave, Status
 from . import encoder
 
 

@@ -430,7 +430,7 @@ def _build_one(model, module, source_dir, files, key, out_dir, fmi, loader=None)
         command = [sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(dest),
                    "--handle-state", "--serialize-state", str(package)]
         env = {**os.environ, "FLEXCOSIM_MODEL_VERSION": __version__, "FLEXCOSIM_INSTANTIATION_TOKEN": guid(key),
-               "PYTHONDONTWRITEBYTECODE": "1"}  # read by fmus.fmi_glue.complete_description
+               "PYTHONDONTWRITEBYTECODE": "1"}  # read by fmus.glue.description
         done = subprocess.run(command, cwd=tmp, capture_output=True, text=True, env=env)
         built = dest / f"{model}.fmu"
         if done.returncode != 0 or not built.is_file():

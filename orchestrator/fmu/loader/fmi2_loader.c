@@ -16,7 +16,7 @@
  *  - a call returns at least the status of the worst message logged during it, an error or fatal message
  *    giving fmi2Error. pythonfmu 0.7.0 cannot return fmi2Warning or fmi2Error from a Python slave (doStep
  *    gives fmi2OK or fmi2Discard, every other call fmi2OK), and the FMUs report what goes wrong through the
- *    logger (fmus/fmi_glue.py): so a bad parameter makes fmi2ExitInitializationMode return fmi2Error, a
+ *    logger (fmus/glue/calls.py): so a bad parameter makes fmi2ExitInitializationMode return fmi2Error, a
  *    refused fmi2DoStep or setter fmi2Error, and a step with a warning fmi2Warning.
  *
  * Define FC_STANDARD_HEADERS (with the FMI 2.0 headers on the include path) to compile against the
