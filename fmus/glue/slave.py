@@ -1,9 +1,10 @@
 """GlueSlave, the base of every FMU class: the runtime's slave with the glue's mixins.
 
 Each mixin does one job (see :mod:`fmus.glue`); :meth:`GlueSlave.__init__` sets up the
-attributes they share, in one place. The runtime's C++ layer also corrupts the host's heap at
-exit unless its interpreter guard is released first; each instance arranges that with
-:func:`fmus.runtime_state.release_at_exit`.
+attributes they share, in one place, and GlueSlave's own dict holds their methods too, so that
+looking one up costs what it did before the split (see the end of this file). The runtime's C++
+layer also corrupts the host's heap at exit unless its interpreter guard is released first; each
+instance arranges that with :func:`fmus.runtime_state.release_at_exit`.
 """
 from .. import fmi_backend as fmi
 from .. import runtime_state
@@ -51,3 +52,14 @@ class GlueSlave(ValueAccess, FmiCalls, FmuState, OutputCache, Declarations, Mode
         if "time" in self.state_attributes:
             self.finite_attributes.add("time")
 
+
+# A lookup that misses the interpreter's method cache searches the classes' dicts in MRO order, and some miss on
+# every sample: the runtime looks each call up by a name string that it makes anew (doStep, the Real getter and
+# setter), and names whose cache slots collide evict each other (seen for _output_layout and _floats). So
+# GlueSlave's own dict holds every method of its mixins, found where the search found it before the split
+# (bench_fmus --instructions: with only the runtime's three calls here, SatPbc took 0.8 % more per sample).
+for _mixin in GlueSlave.__mro__[1:GlueSlave.__mro__.index(fmi.Slave)]:
+    for _name, _method in vars(_mixin).items():
+        if callable(_method) and not _name.startswith("__") and _name not in vars(GlueSlave):
+            setattr(GlueSlave, _name, _method)
+del _mixin, _name, _method
