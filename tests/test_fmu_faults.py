@@ -206,6 +206,36 @@ def test_ctrl_c_inside_fmu_calls_never_crashes_the_process(request, fmi_version)
     assert totals["fmu"] >= 1, totals  # some interrupts did land inside an FMU call
 
 
+_ENTRY_POINTS = """
+    import importlib, inspect, json, sys, zipfile
+    from pathlib import Path
+
+    unzipped = Path(sys.argv[2])
+    zipfile.ZipFile(sys.argv[1]).extractall(unzipped)
+    resources = unzipped / "resources"
+    sys.path.insert(0, str(resources))
+    package = next(resources.glob("fc_*")).name
+    glue = importlib.import_module(f"{package}.glue.slave").GlueSlave
+    runtime = importlib.import_module(f"{package}.fmi_backend").Slave
+    codes = importlib.import_module(f"{package}.glue.sigint").ENTRY_CODES
+    overridden = [name for name in dir(runtime) if inspect.isfunction(getattr(runtime, name))
+                  and getattr(glue, name) is not getattr(runtime, name)]
+    marked = [name for name in dir(glue) if getattr(getattr(glue, name), "__code__", None) in codes]
+    print(json.dumps([overridden, marked, len(codes) == len({getattr(glue, name).__code__ for name in marked})]))
+"""
+
+
+def test_the_sigint_guard_covers_every_method_of_the_runtime_that_the_glue_overrides(fmu_file, tmp_path):
+    """Each such method marks itself (``fmus.glue.sigint.entry_point``); one that did not would let a SIGINT
+    at its first instruction crash the host. Not marked: ``__init__`` (it puts the guard in front) and
+    ``to_xml`` (only the build calls it). No other code is marked."""
+    done = run_isolated(_ENTRY_POINTS, fmu_file("SatPbc"), tmp_path / "unzipped")
+    assert done.returncode == 0, done.stderr[-2000:]
+    overridden, marked, only_those = json.loads(done.stdout)
+    assert "do_step" in marked and "_fmu_state_from_bytes" in marked
+    assert set(marked) == set(overridden) - {"__init__", "to_xml"} and only_those
+
+
 _INTERRUPTED_RUN = """
     import sys
     sys.path.insert(0, "tests")
