@@ -1,8 +1,21 @@
-"""Fixed-input ODE integrators in plain Python (stdlib only).
+"""Fixed-input ODE integrators in plain Python (stdlib only), in a form that a compiler takes too.
 
 The FMUs hold their inputs constant over a communication step (zero-order
 hold), so every integration here is of an autonomous right-hand side
-``f(x) -> dx`` with ``x`` a list of floats.
+``f(P, x, aux) -> dx``: ``P`` the model's parameters, ``x`` the state, ``aux``
+what the step holds (the torques, the measurements); ``dx`` is a tuple.
+
+The batch engine (:mod:`orchestrator.batch`) compiles these very functions,
+and the model functions they call, with numba. So they keep to what both
+CPython and numba run the same way, to the last bit:
+
+- a state is a mutable sequence of floats (a list in an FMU, an array in the
+  batch), written into buffers that the caller gives (``z`` for the stages,
+  ``out`` or ``x_new`` for a result) instead of new lists;
+- a function is passed with its arguments, never as a closure;
+- an error is raised with its numbers as arguments (:class:`IntegrationError`
+  formats them), not as a formatted string;
+- sums keep the order of the generic forms they replace, term by term.
 """
 import dataclasses
 import math
@@ -10,36 +23,45 @@ import math
 from .parameters import param, require
 
 
-def _axpy(x, h, *terms):
-    """Return ``x + h * sum(c_i * k_i)`` for ``terms = ((c_1, k_1), ...)``."""
-    out = list(x)
-    for c, k in terms:
-        hc = h * c
-        for i, ki in enumerate(k):
-            out[i] += hc * ki
+def euler_step(f, P, aux, x, h, out):
+    """One explicit Euler step, ``out = x + h f(P, x, aux)``; ``out`` may be ``x`` itself.
+
+    Returns
+    -------
+    sequence of float
+        ``out``.
+    """
+    k = f(P, x, aux)
+    for i in range(len(x)):
+        out[i] = x[i] + h * k[i]
     return out
 
 
-def euler_step(f, x, h):
-    """One explicit Euler step, ``x + h f(x)``."""
-    return _axpy(x, h, (1.0, f(x)))
+def rk4_step(f, P, aux, x, h, z, out):
+    """One classical fourth-order Runge-Kutta step from ``x`` into ``out`` (which may be ``x``); ``z`` is scratch.
 
-
-def rk4_step(f, x, h):
-    """One classical fourth-order Runge-Kutta step.
-
-    The stages are written out; the sums are those of ``_axpy``, term by term in the same order, so
-    the result is the same to the last bit.
+    Returns
+    -------
+    sequence of float
+        ``out``.
     """
     n = range(len(x))
     half = 0.5 * h
-    k1 = f(x)
-    k2 = f([x[i] + half * k1[i] for i in n])
-    k3 = f([x[i] + half * k2[i] for i in n])
-    k4 = f([x[i] + h * k3[i] for i in n])
+    k1 = f(P, x, aux)
+    for i in n:
+        z[i] = x[i] + half * k1[i]
+    k2 = f(P, z, aux)
+    for i in n:
+        z[i] = x[i] + half * k2[i]
+    k3 = f(P, z, aux)
+    for i in n:
+        z[i] = x[i] + h * k3[i]
+    k4 = f(P, z, aux)
     w1 = h / 6.0
     w2 = w1 * 2.0
-    return [x[i] + w1 * k1[i] + w2 * k2[i] + w2 * k3[i] + w1 * k4[i] for i in n]
+    for i in n:
+        out[i] = x[i] + w1 * k1[i] + w2 * k2[i] + w2 * k3[i] + w1 * k4[i]
+    return out
 
 
 def rk4_substeps(duration, max_step):
@@ -61,13 +83,21 @@ def rk4_substeps(duration, max_step):
     return max(1, math.ceil(duration / max_step - 1e-9))
 
 
-def rk4_integrate(f, x, duration, max_step):
-    """Integrate over ``duration`` in :func:`rk4_substeps` equal RK4 sub-steps no longer than ``max_step``."""
+def rk4_integrate(f, P, aux, x, duration, max_step, z, out):
+    """Integrate over ``duration`` in :func:`rk4_substeps` equal RK4 sub-steps no longer than ``max_step``.
+
+    Returns
+    -------
+    sequence of float
+        ``out``, the state at the end (it may be ``x`` itself); ``z`` is scratch.
+    """
     n = rk4_substeps(duration, max_step)
     h = duration / n
+    for i in range(len(x)):
+        out[i] = x[i]
     for _ in range(n):
-        x = rk4_step(f, x, h)
-    return x
+        rk4_step(f, P, aux, out, h, z, out)
+    return out
 
 
 # Dormand-Prince 5(4) tableau (Dormand & Prince 1980), first-same-as-last.
@@ -103,7 +133,20 @@ class Tolerances:
 
 
 class IntegrationError(ArithmeticError):
-    """The adaptive integrator could not meet its tolerance."""
+    """The adaptive integrator could not meet its tolerance: ``IntegrationError(what, t)`` says what, and where.
+
+    ``what`` is :data:`NON_FINITE` or :data:`UNDERFLOW` with ``t`` the time into the interval [s], or
+    :data:`CHATTERING` with ``(t, max_switches, duration)``.
+    """
+
+    def __str__(self):
+        what, *numbers = self.args
+        if what == CHATTERING:
+            return f"more than {numbers[1]} mode switches in {numbers[2]:.6g} s"
+        return f"{what} at t+{numbers[0]:.6g} s" if numbers else str(what)
+
+
+NON_FINITE, UNDERFLOW, CHATTERING = "non-finite state", "step size underflow", "chattering"
 
 
 # The same tableau unrolled, for the stage loop of :func:`_attempt`.
@@ -112,54 +155,52 @@ class IntegrationError(ArithmeticError):
 _E1, _E2, _E3, _E4, _E5, _E6, _E7 = _E
 
 
-def _attempt(f, x, k1, h, rtol, atol, z=None):
-    """One DOPRI5 step of length ``h`` from ``x`` (``k1 = f(x)``): ``(x_new, stages, scaled error)``.
+def _attempt(f, P, aux, x, k1, h, rtol, atol, z, x_new):
+    """One DOPRI5 step of length ``h`` from ``x`` (``k1 = f(P, x, aux)``) into ``x_new``: ``(stages, scaled error)``.
 
     The tableau is unrolled: each stage's argument is ``x + h sum_j a_ij k_j``, summed term by term
     in the order of the tableau row (zero entries included), so the arithmetic is that of the
-    generic ``_axpy`` to the last bit. The six stage arguments are written into the scratch list
-    ``z`` (``len(x)`` floats; one is made if none is given), which ``f`` must not keep; ``x_new`` is
-    a new list. ``stages`` is the tuple ``(k1, ..., k7)``, ``k7 = f(x_new)``.
+    generic ``x + h sum c k`` to the last bit. The six stage arguments are written into the scratch
+    ``z``, which ``f`` must not keep. ``stages`` is ``(k1, ..., k7)``, ``k7 = f(P, x_new, aux)``.
     """
     n = range(len(x))
-    if z is None:
-        z = [0.0] * len(x)
+    if len(x) == 0:
+        raise ValueError("max() arg is an empty sequence")  # as the generic form for an empty state
     a = h * _A21
     for i in n:
         z[i] = x[i] + a * k1[i]
-    k2 = f(z)
+    k2 = f(P, z, aux)
     a1, a2 = h * _A31, h * _A32
     for i in n:
         z[i] = x[i] + a1 * k1[i] + a2 * k2[i]
-    k3 = f(z)
+    k3 = f(P, z, aux)
     a1, a2, a3 = h * _A41, h * _A42, h * _A43
     for i in n:
         z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i]
-    k4 = f(z)
+    k4 = f(P, z, aux)
     a1, a2, a3, a4 = h * _A51, h * _A52, h * _A53, h * _A54
     for i in n:
         z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i] + a4 * k4[i]
-    k5 = f(z)
+    k5 = f(P, z, aux)
     a1, a2, a3, a4, a5 = h * _A61, h * _A62, h * _A63, h * _A64, h * _A65
     for i in n:
         z[i] = x[i] + a1 * k1[i] + a2 * k2[i] + a3 * k3[i] + a4 * k4[i] + a5 * k5[i]
-    k6 = f(z)
+    k6 = f(P, z, aux)
     b1, b2, b3, b4, b5, b6 = h * _B1, h * _B2, h * _B3, h * _B4, h * _B5, h * _B6
-    x_new = [x[i] + b1 * k1[i] + b2 * k2[i] + b3 * k3[i] + b4 * k4[i] + b5 * k5[i] + b6 * k6[i] for i in n]
-    k7 = f(x_new)
+    for i in n:
+        x_new[i] = x[i] + b1 * k1[i] + b2 * k2[i] + b3 * k3[i] + b4 * k4[i] + b5 * k5[i] + b6 * k6[i]
+    k7 = f(P, x_new, aux)
     # the scaled error max_i |e_i| / (atol + rtol max(|x_i|, |x_new_i|)), as the builtin max takes it
-    # (e_i without _axpy's leading 0.0 + : that changes at most the sign of a zero, which abs drops)
+    # (e_i without a leading 0.0 + : that changes at most the sign of a zero, which abs drops)
     e1, e2, e3, e4, e5, e6, e7 = h * _E1, h * _E2, h * _E3, h * _E4, h * _E5, h * _E6, h * _E7
-    err = None
+    err = 0.0
     for i in n:
         e = e1 * k1[i] + e2 * k2[i] + e3 * k3[i] + e4 * k4[i] + e5 * k5[i] + e6 * k6[i] + e7 * k7[i]
         before, after = abs(x[i]), abs(x_new[i])
         scaled = abs(e) / (atol + rtol * (after if after > before else before))
-        if err is None or scaled > err:
+        if i == 0 or scaled > err:
             err = scaled
-    if err is None:
-        raise ValueError("max() arg is an empty sequence")  # as the generic form for an empty state
-    return x_new, (k1, k2, k3, k4, k5, k6, k7), err
+    return (k1, k2, k3, k4, k5, k6, k7), err
 
 
 def _growth(err):
@@ -167,74 +208,103 @@ def _growth(err):
     return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
 
 
-def dopri5_integrate(f, x, duration, rtol, atol, h_start, max_step=math.inf):
-    """Integrate ``dx/dt = f(x)`` over ``duration`` with error-controlled DOPRI5.
+def dopri5_integrate(f, P, aux, x, duration, rtol, atol, h_start, z, x_new, max_step=math.inf):
+    """Integrate ``dx/dt = f(P, x, aux)`` over ``duration`` with error-controlled DOPRI5.
 
     Parameters
     ----------
     f : callable
-        Right-hand side, list of floats to list of floats (a new list); it must not keep its
-        argument, a scratch list that the next stage overwrites.
-    x : list of float
-        State at the start.
+        Right-hand side ``f(P, x, aux)``, a tuple; it must not keep ``x``, a scratch buffer that
+        the next stage overwrites.
+    P, aux : object
+        Passed to ``f`` as they are.
+    x : sequence of float
+        State at the start; overwritten.
     duration : float
         Length of the interval [s]; the last step lands exactly on its end.
     rtol, atol : float
         Local error tolerances, per component: ``atol + rtol * |x_i|``.
     h_start : float
         First trial step [s]; pass the step returned by the previous call.
+    z, x_new : sequence of float
+        Buffers of the length of ``x``; overwritten.
     max_step : float
         Upper bound on the internal step [s].
 
     Returns
     -------
-    x : list of float
-        State at the end of the interval.
+    x : sequence of float
+        State at the end of the interval: one of the buffers ``x`` and ``x_new``.
     h_next : float
         Step proposal for the next call.
+    spare : sequence of float
+        The other buffer.
+
+    Raises
+    ------
+    IntegrationError
+        A non-finite state or a step size underflow.
     """
     t = 0.0
     h_prop = min(h_start, max_step)
-    k1 = f(x)
-    scratch = [0.0] * len(x)  # the stages' arguments, reused by every attempt
+    k1 = f(P, x, aux)
     while duration - t > 1e-15 * max(1.0, duration):
         remaining = duration - t
         h = min(h_prop, remaining)
-        x_new, ks, err = _attempt(f, x, k1, h, rtol, atol, scratch)
+        ks, err = _attempt(f, P, aux, x, k1, h, rtol, atol, z, x_new)
         if not math.isfinite(err):
-            raise IntegrationError(f"non-finite state at t+{t:.6g} s")
+            raise IntegrationError(NON_FINITE, t)
         factor = _growth(err)
         if err <= 1.0:
             t = duration if h == remaining else t + h
-            x, k1 = x_new, ks[6]
+            x, x_new, k1 = x_new, x, ks[6]
             if h == h_prop:  # a step cut short by the interval end says nothing new
                 h_prop = min(h * factor, max_step)
         else:
             h_prop = h * factor
         if h_prop < 1e-14 * max(1.0, duration):
-            raise IntegrationError(f"step size underflow at t+{t:.6g} s")
-    return x, h_prop
+            raise IntegrationError(UNDERFLOW, t)
+    return x, h_prop, x_new
 
 
-def _dense_output(x, x_new, ks, h):
-    """The continuous extension of an accepted DOPRI5 step: ``theta -> x(t + theta h)``, order 4."""
-    diff = [b - a for a, b in zip(x, x_new)]
-    r3 = _axpy([-d for d in diff], h, (1.0, ks[0]))
-    r4 = [d - r - h * k for d, r, k in zip(diff, r3, ks[6])]
-    r5 = _axpy([0.0] * len(x), h, *zip(_D, ks))
+def _dense_coefficients(x, x_new, ks, h, dense):
+    """The continuous extension of an accepted DOPRI5 step into ``dense = (diff, r3, r4, r5, point)`` (order 4).
 
-    def at(theta):
-        if theta == 1.0:
-            return list(x_new)
-        s = 1.0 - theta
-        return [a + theta * (d + s * (c3 + theta * (c4 + s * c5)))
-                for a, d, c3, c4, c5 in zip(x, diff, r3, r4, r5)]
+    ``x(t + theta h)`` is then :func:`_dense_at`. The sums are those of the generic ``x + h sum c k``,
+    term by term, zero coefficients included.
+    """
+    diff, r3, r4, r5 = dense[0], dense[1], dense[2], dense[3]
+    k1, k2, k3, k4, k5, k6, k7 = ks
+    d1, d2, d3, d4, d5, d6, d7 = h * _D[0], h * _D[1], h * _D[2], h * _D[3], h * _D[4], h * _D[5], h * _D[6]
+    for i in range(len(x)):
+        diff[i] = x_new[i] - x[i]
+        r3[i] = -diff[i] + h * k1[i]
+        r4[i] = diff[i] - r3[i] - h * k7[i]
+        r5[i] = 0.0 + d1 * k1[i] + d2 * k2[i] + d3 * k3[i] + d4 * k4[i] + d5 * k5[i] + d6 * k6[i] + d7 * k7[i]
 
-    return at
+
+def _dense_at(x, x_new, dense, theta, out):
+    """``x(t + theta h)`` on the continuous extension of :func:`_dense_coefficients`, into ``out``.
+
+    Returns
+    -------
+    sequence of float
+        ``out``; at ``theta = 1`` the step's end ``x_new`` itself (copied unless ``out`` is it).
+    """
+    if theta == 1.0:
+        if out is not x_new:
+            for i in range(len(x)):
+                out[i] = x_new[i]
+        return out
+    diff, r3, r4, r5 = dense[0], dense[1], dense[2], dense[3]
+    s = 1.0 - theta
+    for i in range(len(x)):
+        out[i] = x[i] + theta * (diff[i] + s * (r3[i] + theta * (r4[i] + s * r5[i])))
+    return out
 
 
-def bracketed_root(g, a, ga, b, gb, tol):
-    """Shrink a bracket ``[a, b]`` of a sign change of ``g`` (``g(a) >= 0 > g(b)``) to a width ``<= tol``.
+def bracketed_root(g, gargs, a, ga, b, gb, tol):
+    """Shrink a bracket ``[a, b]`` of a sign change of ``g(s, *gargs)`` (``g(a) >= 0 > g(b)``) to a width ``<= tol``.
 
     Illinois regula falsi (the retained end's value is halved when the same end is kept twice), with a
     bisection whenever a step fails to halve the bracket, so that it converges superlinearly on a simple
@@ -243,7 +313,9 @@ def bracketed_root(g, a, ga, b, gb, tol):
     Parameters
     ----------
     g : callable
-        The event function, float to float; continuous on ``[a, b]``.
+        The event function ``g(s, *gargs)``, float to float; continuous on ``[a, b]``.
+    gargs : tuple
+        Its other arguments.
     a, b : float
         The bracket, ``a < b``.
     ga, gb : float
@@ -263,7 +335,7 @@ def bracketed_root(g, a, ga, b, gb, tol):
         c = 0.5 * (a + b) if bisect else b - gb * width / (gb - ga)
         if not a < c < b:  # rounding, or g(a) = 0
             c = 0.5 * (a + b)
-        gc = g(c)
+        gc = g(c, *gargs)
         if gc < 0.0:
             b, gb = c, gc
             if kept == 1:  # a kept twice: halve its value (Illinois)
@@ -278,30 +350,37 @@ def bracketed_root(g, a, ga, b, gb, tol):
     return b
 
 
-def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switches=1000):
-    """Integrate a system whose right-hand side changes at events: ``dx/dt = f(mode, x)``, error-controlled DOPRI5.
+def _event_on_step(theta, events, P, aux, j, x, x_new, dense):
+    """Event function ``j`` at ``x(t + theta h)`` on a step's continuous extension (its point in ``dense[4]``)."""
+    return events(P, _dense_at(x, x_new, dense, theta, dense[4]), aux)[j]
 
-    The mode holds while every event function is >= 0. After each accepted step the event functions
-    are evaluated at its end; where one is < 0, the first sign change inside the step is located on
-    the step's continuous extension (:func:`_dense_output`, order 4) with :func:`bracketed_root`, the
-    step is cut there, at the end of the final bracket (where the event function is already < 0, so
-    that the new mode is consistent), ``switch`` gives the new mode and state, and the integration
-    goes on from that point. Two sign changes of one event function within one internal step are
-    not seen; the error control keeps internal steps short against the dynamics.
+
+def dopri5_hybrid(f, events, switch, P, aux, x, duration, tol, h_start, z, x_new, dense, max_switches=1000):
+    """Integrate a system whose right-hand side changes at events: ``dx/dt = f(P, x, aux)``, error-controlled DOPRI5.
+
+    The mode lives in ``aux`` (which ``switch`` changes in place). It holds while every event
+    function is >= 0. After each accepted step the event functions are evaluated at its end; where
+    one is < 0, the first sign change inside the step is located on the step's continuous
+    extension (:func:`_dense_at`, order 4) with :func:`bracketed_root`, the step is cut there, at
+    the end of the final bracket (where the event function is already < 0, so that the new mode is
+    consistent), ``switch`` gives the new mode and state, and the integration goes on from that
+    point. Two sign changes of one event function within one internal step are not seen; the error
+    control keeps internal steps short against the dynamics.
 
     Parameters
     ----------
     f : callable
-        ``f(mode, x)``: the right-hand side in ``mode``, list of floats to list of floats (a new list);
-        it must not keep ``x``, a scratch list that the next stage overwrites.
+        ``f(P, x, aux)``: the right-hand side in the mode ``aux`` holds, a tuple; it must not keep
+        ``x``, a scratch buffer that the next stage overwrites.
     events : callable
-        ``events(mode, x)``: the event functions, a sequence of floats; >= 0 at the start.
+        ``events(P, x, aux)``: the event functions, a tuple of floats; >= 0 at the start.
     switch : callable
-        ``switch(mode, x, hit)``: the new ``(mode, x)`` after the events of index in ``hit`` (those < 0).
-    x : list of float
-        State at the start.
-    mode : object
-        Mode at the start.
+        ``switch(P, x, aux, g)``: the new mode (in ``aux``) and state (in ``x``) after the events
+        ``j`` with ``g[j] < 0``.
+    P, aux : object
+        Passed to the three as they are.
+    x : sequence of float
+        State at the start; overwritten.
     duration : float
         Length of the interval [s]; the last step lands exactly on its end.
     tol : Tolerances
@@ -309,17 +388,21 @@ def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switch
         at most this much after the sign change on the continuous extension.
     h_start : float
         First trial step [s]; pass the step returned by the previous call.
+    z, x_new : sequence of float
+        Buffers of the length of ``x``; overwritten.
+    dense : tuple
+        Five such buffers, for the continuous extension.
     max_switches : int
         More switches than this within one call raise IntegrationError (chattering).
 
     Returns
     -------
-    x : list of float
-        State at the end of the interval.
+    x : sequence of float
+        State at the end of the interval: one of the buffers ``x`` and ``x_new``.
     h_next : float
         Step proposal for the next call.
-    mode : object
-        Mode at the end of the interval.
+    spare : sequence of float
+        The other buffer.
 
     Raises
     ------
@@ -327,45 +410,53 @@ def dopri5_hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switch
         A non-finite state, a step size underflow, or too many switches.
     """
     t, h_prop, switches = 0.0, h_start, 0
-    k1, g = f(mode, x), events(mode, x)
-    scratch = [0.0] * len(x)  # the stages' arguments, reused by every attempt
+    k1, g = f(P, x, aux), events(P, x, aux)
     while duration - t > 1e-15 * max(1.0, duration):
         remaining = duration - t
         h = min(h_prop, remaining)
-        x_new, ks, err = _attempt(lambda z: f(mode, z), x, k1, h, tol.rtol, tol.atol, scratch)
+        ks, err = _attempt(f, P, aux, x, k1, h, tol.rtol, tol.atol, z, x_new)
         if not math.isfinite(err):
-            raise IntegrationError(f"non-finite state at t+{t:.6g} s")
+            raise IntegrationError(NON_FINITE, t)
         factor = _growth(err)
         if err <= 1.0:
-            g_new = events(mode, x_new)
-            hit = [j for j, gj in enumerate(g_new) if gj < 0.0]
-            if hit:
-                theta, x_new = _first_event(events, mode, _dense_output(x, x_new, ks, h), hit, g, g_new,
-                                            tol.event_tol / h)
-                g_new = events(mode, x_new)
-                mode, x_new = switch(mode, x_new, [j for j, gj in enumerate(g_new) if gj < 0.0])
-                k1, g = f(mode, x_new), events(mode, x_new)
+            g_new = events(P, x_new, aux)
+            if _any_below_zero(g_new):
+                _dense_coefficients(x, x_new, ks, h, dense)
+                theta = _first_event(events, P, aux, x, x_new, dense, g, g_new, tol.event_tol / h)
+                _dense_at(x, x_new, dense, theta, x_new)
+                switch(P, x_new, aux, events(P, x_new, aux))
+                k1, g = f(P, x_new, aux), events(P, x_new, aux)
                 switches += 1
                 if switches > max_switches:
-                    raise IntegrationError(f"more than {max_switches} mode switches in {duration:.6g} s")
+                    raise IntegrationError(CHATTERING, t, max_switches, duration)
             else:
                 theta, k1, g = 1.0, ks[6], g_new
             t = duration if h == remaining and theta == 1.0 else t + theta * h
-            x = x_new
+            x, x_new = x_new, x
             if h == h_prop:  # a step cut short by the interval end says nothing new
                 h_prop = h * factor
         else:
             h_prop = h * factor
         if h_prop < 1e-14 * max(1.0, duration):
-            raise IntegrationError(f"step size underflow at t+{t:.6g} s")
-    return x, h_prop, mode
+            raise IntegrationError(UNDERFLOW, t)
+    return x, h_prop, x_new
 
 
-def _first_event(events, mode, dense, hit, g_old, g_new, tol):
-    """``(theta, x)`` at the first event in a step: the earliest bracket end over the event functions ``hit``."""
+def _any_below_zero(g):
+    for value in g:
+        if value < 0.0:
+            return True
+    return False
+
+
+def _first_event(events, P, aux, x, x_new, dense, g_old, g_new, tol):
+    """``theta`` of the first event in a step: the earliest bracket end over the event functions < 0 at its end."""
     theta = 1.0
-    for j in hit:
-        gb = g_new[j] if theta == 1.0 else events(mode, dense(theta))[j]
+    for j in range(len(g_new)):
+        if not g_new[j] < 0.0:
+            continue
+        gb = g_new[j] if theta == 1.0 else _event_on_step(theta, events, P, aux, j, x, x_new, dense)
         if gb < 0.0 and tol < theta:
-            theta = bracketed_root(lambda s: events(mode, dense(s))[j], 0.0, g_old[j], theta, gb, tol)
-    return theta, dense(theta)
+            theta = bracketed_root(_event_on_step, (events, P, aux, j, x, x_new, dense), 0.0, g_old[j], theta, gb,
+                                   tol)
+    return theta

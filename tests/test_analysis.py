@@ -47,7 +47,8 @@ def test_controller_map_is_what_the_fmu_integrator_does(h, max_step):
     _, (A_c, B_c, _, _) = analysis.linear_models(sat_int_pbc, sat_int_pbc.Parameters(), PLANT)
     A_d, B_d = analysis.controller_map(A_c, B_c, h, "rk4", max_step)
     x0, y = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2]), np.array([0.01, -0.02, 0.03, 0.01])
-    stepped = rk4_integrate(lambda x: list(A_c @ np.array(x) + B_c @ y), list(x0), h, max_step)
+    stepped = rk4_integrate(lambda P, x, y: tuple(A_c @ np.array(x) + B_c @ y), None, y, list(x0), h, max_step,
+                            [0.0] * len(x0), [0.0] * len(x0))
     assert np.allclose(A_d @ x0 + B_d @ y, stepped, rtol=1e-12, atol=1e-14)
 
 

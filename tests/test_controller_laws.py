@@ -59,7 +59,7 @@ def test_set_point_is_an_equilibrium_of_the_controller(law, P):
     y = [P.q_ref1, P.q_ref2] * 2 + [0.0] * (len(law.INPUTS) - 4)
     x_c = [0.0] * len(law.STATES)
     assert law.control(P, x_c, y) == pytest.approx((0.0, 0.0), abs=0.0)
-    assert law.state_derivative(P, x_c, y) == [0.0] * len(law.STATES)
+    assert law.state_derivative(P, x_c, y) == (0.0,) * len(law.STATES)
     assert law.storage(P, x_c, y) == 0.0
 
 

@@ -38,7 +38,8 @@ def test_plant_agrees_with_its_equations_called_directly(open_fmu):
         i_m = (1.5 * math.sin(0.1 * k), -0.3)
         plant.set(["i_m1", "i_m2"], i_m)
         tau = flexjoint.motor_torque(P, *i_m)
-        x, h_next = dopri5_integrate(lambda z: flexjoint.derivatives(P, z, tau), x, 0.01, 1e-10, 1e-12, h_next)
+        x, h_next, _ = dopri5_integrate(flexjoint.derivatives, P, tau, list(x), 0.01, 1e-10, 1e-12, h_next,
+                                        [0.0] * 8, [0.0] * 8)
         plant.step(0.01 * k, 0.01)
         expected = x[:4] + list(flexjoint.velocities(P, x)) + [flexjoint.hamiltonian(P, x), *tau] + [0.0] * 5
         assert plant.get(PLANT_OUT) == pytest.approx(expected, rel=1e-13, abs=1e-15)
@@ -57,8 +58,9 @@ def test_controller_agrees_with_its_law_called_directly(open_fmu, model, method)
         assert ctrl.get(["i_m1", "i_m2"]) == pytest.approx(law.control(P, x_c, y), rel=1e-15)
         assert ctrl.get(["H_c"])[0] == pytest.approx(law.storage(P, x_c, y), rel=1e-15)
         assert ctrl.get(list(law.STATES)) == pytest.approx(x_c, rel=1e-15)
-        f = lambda z: law.state_derivative(P, z, y)  # noqa: E731
-        x_c = euler_step(f, x_c, 0.005) if method == "euler" else rk4_integrate(f, x_c, 0.005, 2e-3)
+        n, f = len(x_c), law.state_derivative
+        x_c = euler_step(f, P, y, x_c, 0.005, [0.0] * n) if method == "euler" else \
+            rk4_integrate(f, P, y, x_c, 0.005, 2e-3, [0.0] * n, [0.0] * n)
         ctrl.step(0.005 * k, 0.005)
 
 

@@ -26,25 +26,33 @@ def run(P, commands, h=1e-3, x=None):
     Returns the states and modes after each step, the initial mode first.
     """
     x = list(x or [0.0] * 8)
-    mode = flexjoint.settled_mode(P, x, flexjoint.motor_torque(P, *commands[0]), flexjoint.FREE)
-    h_next, states, modes = h, [x], [mode]
+    mode = list(flexjoint.settled_mode(P, x, flexjoint.motor_torque(P, *commands[0]), flexjoint.FREE))
+    h_next, states, modes = h, [x], [list(mode)]
     for i_m in commands:
-        x, h_next, mode = motion.step(P, x, flexjoint.motor_torque(P, *i_m), mode, h, TOL, h_next)
+        x, h_next, _ = motion.step(P, list(x), flexjoint.motor_torque(P, *i_m), mode, h, TOL, h_next,
+                                   *motion.buffers(8))
         states.append(x)
-        modes.append(mode)
+        modes.append(list(mode))
     return states, modes
 
 
-def timed(system):
-    """A ``hybrid_system`` with time appended to the state, and the list of ``(t, hit)`` of its switches."""
-    f, events, switch = system
+def hybrid(f, events, switch, P, held, z, duration, h_start, tol=TOL):
+    """:func:`dopri5_hybrid` over a copy of ``z``, with fresh buffers: ``(z, h_next)`` (the mode changes in ``held``)."""
+    n = len(z)
+    z, h_next, _ = dopri5_hybrid(f, events, switch, P, held, list(z), duration, tol, h_start, [0.0] * n, [0.0] * n,
+                                 tuple([0.0] * n for _ in range(5)))
+    return z, h_next
+
+
+def timed():
+    """The plant's hybrid system with time appended to the state, and the list of ``(t, motors)`` of its switches."""
     switches = []
 
-    def switch_timed(mode, z, hit):
-        switches.append((z[-1], tuple(hit)))
-        return switch(mode, z, hit)
+    def switch_timed(P, z, held, g):
+        switches.append((z[-1], tuple(i for i in (0, 1) if g[i] < 0.0)))
+        motion.switch(P, z, held, g)
 
-    return (lambda mode, z: f(mode, z) + [1.0]), events, switch_timed, switches
+    return (lambda P, z, held: motion.derivatives(P, z, held) + (1.0,)), motion.events, switch_timed, switches
 
 
 @pytest.fixture
@@ -111,22 +119,22 @@ def test_breakaway_time_of_a_ramp_is_the_analytic_crossing():
     event_tol after it, though the crossing falls inside an internal step."""
     I, D, F_s, F_c, v_s, c = 0.01, 0.1, 0.5, 0.3, 0.02, 4.7
 
-    def f(mode, z):  # z = (t, q, p)
+    def f(P, z, mode):  # z = (t, q, p)
         if mode[0] == friction.STUCK:
-            return [1.0, 0.0, 0.0]
+            return 1.0, 0.0, 0.0
         v = z[2] / I
-        return [1.0, v, c * z[0] - D * v + friction.friction_torque(mode[0], v, c * z[0], F_s, F_c, v_s)]
+        return 1.0, v, c * z[0] - D * v + friction.friction_torque(mode[0], v, c * z[0], F_s, F_c, v_s)
 
     switches = []
 
-    def switch(mode, z, hit):
+    def switch(P, z, mode, g):
         switches.append(z[0])
-        return [friction.at_rest(c * z[0], F_s)], z
+        mode[0] = friction.at_rest(c * z[0], F_s)
 
-    events = lambda mode, z: [friction.event(mode[0], z[2], c * z[0], F_s)]  # noqa: E731
+    events = lambda P, z, mode: (friction.event(mode[0], z[2], c * z[0], F_s),)  # noqa: E731
     z, mode, h_next = [0.0, 0.0, 0.0], [friction.STUCK], 1e-3
     for _ in range(200):
-        z, h_next, mode = dopri5_hybrid(f, events, switch, z, mode, 1e-3, TOL, h_next)
+        z, h_next = hybrid(f, events, switch, None, mode, z, 1e-3, h_next)
     assert len(switches) == 1 and mode == [1.0] and z[1] > 0.0
     assert 0.0 < switches[0] - F_s / c <= TOL.event_tol
 
@@ -146,10 +154,10 @@ def test_breakaway_of_the_plant_matches_a_tight_reference():
     ref = solve_ivp(stuck, (0.0, 1.0), x0, method="DOP853", rtol=1e-12, atol=1e-14, events=crossing)
     t_ref = ref.t_events[0][0]
 
-    f, events, switch, switches = timed(motion.hybrid_system(P, tau))
-    z, mode, h_next = x0 + [0.0], flexjoint.settled_mode(P, x0, tau, flexjoint.FREE), 1e-3
+    f, events, switch, switches = timed()
+    z, mode, h_next = x0 + [0.0], list(flexjoint.settled_mode(P, x0, tau, flexjoint.FREE)), 1e-3
     while not switches:
-        z, h_next, mode = dopri5_hybrid(f, events, switch, z, mode, 1e-3, TOL, h_next)
+        z, h_next = hybrid(f, events, switch, P, (tau, mode), z, 1e-3, h_next)
     assert switches[0][1] == (0,) and mode[0] == 1.0
     assert abs(switches[0][0] - t_ref) < 1e-9
 
@@ -174,11 +182,11 @@ def test_slipping_motor_sticks_where_its_velocity_reaches_zero():
     tau = flexjoint.motor_torque(P, 0.0, 0.05)
     t_stop, x_stop = _slip_reference(P, x0, tau, 1.0)
 
-    f, events, switch, switches = timed(motion.hybrid_system(P, tau))
-    z, mode, h_next = x0 + [0.0], flexjoint.settled_mode(P, x0, tau, flexjoint.FREE), 1e-3
+    f, events, switch, switches = timed()
+    z, mode, h_next = x0 + [0.0], list(flexjoint.settled_mode(P, x0, tau, flexjoint.FREE)), 1e-3
     assert mode[1] == 1.0
     while not switches:
-        z, h_next, mode = dopri5_hybrid(f, events, switch, z, mode, 1e-3, TOL, h_next)
+        z, h_next = hybrid(f, events, switch, P, (tau, mode), z, 1e-3, h_next)
     assert abs(switches[0][0] - t_stop) < 1e-9 and mode[1] == friction.STUCK
     assert z[7] == 0.0 and abs(z[3] - x_stop[3]) < 1e-10
 
@@ -214,23 +222,23 @@ def test_energy_balance_holds_over_a_stick_slip_run():
     commands[::3] = 0.05  # small commands: the motors come to rest and stick
     x0 = [0.0] * 8
     z, h_next = x0 + [0.0, 0.0, 0.0], 1e-3  # the state, then time, supplied and dissipated energy
-    mode = flexjoint.settled_mode(P, x0, (0.0, 0.0), flexjoint.FREE)
+    mode = list(flexjoint.settled_mode(P, x0, (0.0, 0.0), flexjoint.FREE))
     seen = set()
+
+    def f_energy(P, z, held):
+        dissipated, supplied = flexjoint.power_flows(P, z[:8], held[0], held[1])
+        return motion.derivatives(P, z, held) + (1.0, supplied, dissipated)
+
+    def switch_seen(P, z, held, g):
+        before = list(held[1])
+        motion.switch(P, z, held, g)
+        seen.update((i, before[i] == friction.STUCK, held[1][i] == friction.STUCK) for i in (0, 1)
+                    if held[1][i] != before[i])
+
     for k in range(8000):
         tau = flexjoint.motor_torque(P, *commands[k // 200])
-        f, events, switch = motion.hybrid_system(P, tau)
-
-        def f_energy(mode, z, f=f, tau=tau):
-            dissipated, supplied = flexjoint.power_flows(P, z[:8], tau, mode)
-            return f(mode, z) + [1.0, supplied, dissipated]
-
-        def switch_seen(mode, z, hit, switch=switch):
-            new, z = switch(mode, z, hit)
-            seen.update((i, mode[i] == friction.STUCK, new[i] == friction.STUCK) for i in (0, 1) if new[i] != mode[i])
-            return new, z
-
-        mode = flexjoint.settled_mode(P, z, tau, mode)
-        z, h_next, mode = dopri5_hybrid(f_energy, events, switch_seen, z, mode, 1e-3, TOL, h_next)
+        mode[:] = flexjoint.settled_mode(P, z, tau, mode)
+        z, h_next = hybrid(f_energy, motion.events, switch_seen, P, (tau, mode), z, 1e-3, h_next)
         x, supplied, dissipated = z[:8], z[9], z[10]
         friction_power = -sum(F * v for F, v in zip(flexjoint.friction_torques(P, x, tau, mode),
                                                      flexjoint.velocities(P, x)[2:]))
@@ -266,9 +274,9 @@ def test_without_friction_the_step_is_the_plain_dopri5(monkeypatch):
         x_old, h_old = list(x), h_next
         for i_m in commands:
             tau = flexjoint.motor_torque(P, *i_m)
-            x, h_next, mode = motion.step(P, x, tau, mode, 2e-3, TOL, h_next)
-            x_old, h_old = dopri5_integrate(lambda z: flexjoint.derivatives(P, z, tau), x_old, 2e-3, TOL.rtol,
-                                            TOL.atol, h_old)
+            x, h_next, _ = motion.step(P, list(x), tau, mode, 2e-3, TOL, h_next, *motion.buffers(8))
+            x_old, h_old, _ = dopri5_integrate(flexjoint.derivatives, P, tau, list(x_old), 2e-3, TOL.rtol, TOL.atol,
+                                               h_old, [0.0] * 8, [0.0] * 8)
             assert (x, h_next) == (x_old, h_old) and mode == list(flexjoint.FREE)
 
 

@@ -7,8 +7,28 @@ from fmus.numerics import (IntegrationError, Tolerances, bracketed_root, dopri5_
                            rk4_integrate, rk4_substeps)
 
 
-def oscillator(x):
-    return [x[1], -4.0 * x[0] - 0.3 * x[1]]
+def oscillator(P, x, aux):
+    return x[1], -4.0 * x[0] - 0.3 * x[1]
+
+
+def buffers(n, dense=False):
+    """Scratch buffers for the integrators: ``z, out`` (and the five of a continuous extension)."""
+    made = [0.0] * n, [0.0] * n
+    return made + (tuple([0.0] * n for _ in range(5)),) if dense else made
+
+
+def integrate(f, x, duration, rtol, atol, h_start):
+    """:func:`dopri5_integrate` of ``f(P, x, aux)`` (no P, no aux) from a copy of ``x``: ``(x, h_next)``."""
+    x, h_next, _ = dopri5_integrate(f, None, None, list(x), duration, rtol, atol, h_start, *buffers(len(x)))
+    return x, h_next
+
+
+def hybrid(f, events, switch, x, mode, duration, tol, h_start, max_switches=1000):
+    """:func:`dopri5_hybrid` with the mode in a one-element list as ``aux``: ``(x, h_next, mode)``."""
+    held = [mode]
+    x, h_next, _ = dopri5_hybrid(f, events, switch, None, held, list(x), duration, tol, h_start,
+                                 *buffers(len(x), dense=True), max_switches=max_switches)
+    return x, h_next, held[0]
 
 
 def exact(t):
@@ -18,17 +38,27 @@ def exact(t):
 
 
 def test_rk4_is_fourth_order():
-    errors = [abs(rk4_integrate(oscillator, [1.0, 0.0], 2.0, h)[0] - exact(2.0)) for h in (0.02, 0.01)]
+    errors = [abs(rk4_integrate(oscillator, None, None, [1.0, 0.0], 2.0, h, *buffers(2))[0] - exact(2.0))
+              for h in (0.02, 0.01)]
     assert 14.0 < errors[0] / errors[1] < 18.0
 
 
 def test_euler_step_is_one_explicit_update():
-    assert euler_step(oscillator, [1.0, 2.0], 0.1) == [1.0 + 0.1 * 2.0, 2.0 + 0.1 * (-4.0 - 0.6)]
+    assert euler_step(oscillator, None, None, [1.0, 2.0], 0.1, [0.0, 0.0]) == [1.0 + 0.1 * 2.0, 2.0 + 0.1 * (-4.0 - 0.6)]
+
+
+def test_the_integrators_may_write_over_their_start():
+    """``out`` may be the start state itself: the same result as into a buffer of its own."""
+    for step in (lambda x, out: euler_step(oscillator, None, None, x, 0.1, out),
+                 lambda x, out: rk4_integrate(oscillator, None, None, x, 0.35, 0.1, [0.0, 0.0], out)):
+        x = [1.0, 2.0]
+        apart = step(x, [0.0, 0.0])
+        assert x == [1.0, 2.0] and step(x, x) is x and x == apart
 
 
 def test_rk4_integrate_sub_steps_respect_max_step():
     calls = []
-    rk4_integrate(lambda x: calls.append(1) or [0.0], [0.0], 0.0105, 1e-3)
+    rk4_integrate(lambda P, x, aux: calls.append(1) or (0.0,), None, None, [0.0], 0.0105, 1e-3, *buffers(1))
     assert len(calls) == 4 * 11
 
 
@@ -37,20 +67,20 @@ def test_rk4_integrate_sub_steps_respect_max_step():
 def test_rk4_substeps_is_the_count_rk4_integrate_takes(duration, max_step, count):
     """0.0015 / 3e-4 is 5.000000000000001 in floating point: still 5 sub-steps."""
     calls = []
-    rk4_integrate(lambda x: calls.append(1) or [0.0], [0.0], duration, max_step)
+    rk4_integrate(lambda P, x, aux: calls.append(1) or (0.0,), None, None, [0.0], duration, max_step, *buffers(1))
     assert rk4_substeps(duration, max_step) == count == len(calls) // 4
 
 
 @pytest.mark.parametrize("duration", [1e-3, 0.37, 5.0])
 def test_dopri5_meets_tolerance_and_lands_on_the_end(duration):
-    x, h_next = dopri5_integrate(oscillator, [1.0, 0.0], duration, 1e-11, 1e-13, 1e-3)
+    x, h_next = integrate(oscillator, [1.0, 0.0], duration, 1e-11, 1e-13, 1e-3)
     assert x[0] == pytest.approx(exact(duration), abs=1e-9)
     assert h_next > 0.0
 
 
 def test_dopri5_reports_blow_up():
-    with pytest.raises(IntegrationError):
-        dopri5_integrate(lambda x: [x[0] ** 2], [1.0], 2.0, 1e-10, 1e-12, 1e-3)
+    with pytest.raises(IntegrationError, match=r"^step size underflow at t\+1 s$"):  # x = 1/(1 - t) blows up at 1
+        integrate(lambda P, x, aux: (x[0] * x[0],), [1.0], 2.0, 1e-10, 1e-12, 1e-3)
 
 
 def test_dopri5_hybrid_locates_events_on_the_continuous_extension():
@@ -60,14 +90,13 @@ def test_dopri5_hybrid_locates_events_on_the_continuous_extension():
     zeros = [(math.pi - math.atan(w / a) + k * math.pi) / w for k in range(3)]
     found = []
 
-    def switch(mode, x, hit):
+    def switch(P, x, held, g):
         found.append(x[2])
-        return -mode, x
+        held[0] = -held[0]
 
-    f = lambda mode, x: oscillator(x) + [1.0]  # noqa: E731 - time as a third component
-    events = lambda mode, x: [mode * x[0]]  # noqa: E731
-    x, h_next, mode = dopri5_hybrid(f, events, switch, [1.0, 0.0, 0.0], 1.0, 5.0,
-                                    Tolerances(rtol=1e-11, atol=1e-13), 1e-3)
+    f = lambda P, x, held: oscillator(P, x, held) + (1.0,)  # noqa: E731 - time as a third component
+    events = lambda P, x, held: (held[0] * x[0],)  # noqa: E731
+    x, h_next, mode = hybrid(f, events, switch, [1.0, 0.0, 0.0], 1.0, 5.0, Tolerances(rtol=1e-11, atol=1e-13), 1e-3)
     assert found == pytest.approx(zeros, abs=1e-10) and mode == -1.0
     assert x[0] == pytest.approx(exact(5.0), abs=1e-9) and x[2] == pytest.approx(5.0, abs=1e-13)
 
@@ -75,8 +104,8 @@ def test_dopri5_hybrid_locates_events_on_the_continuous_extension():
 def test_dopri5_hybrid_stops_chattering():
     """dx/dt = -mode, the mode flipping where x crosses 0: after 0.1 s it would flip forever (a sliding mode)."""
     with pytest.raises(IntegrationError, match="more than 5 mode switches"):
-        dopri5_hybrid(lambda m, x: [-m], lambda m, x: [m * x[0]], lambda m, x, hit: (-m, x), [0.1], 1.0, 1.0,
-                      Tolerances(), 1e-3, max_switches=5)
+        hybrid(lambda P, x, held: (-held[0],), lambda P, x, held: (held[0] * x[0],),
+               lambda P, x, held, g: held.__setitem__(0, -held[0]), [0.1], 1.0, 1.0, Tolerances(), 1e-3, max_switches=5)
 
 
 @pytest.mark.parametrize("g, a, b, root, calls_at_most", [
@@ -86,7 +115,7 @@ def test_dopri5_hybrid_stops_chattering():
 ])
 def test_bracketed_root_keeps_a_bracket_of_the_root(g, a, b, root, calls_at_most):
     calls = []
-    counted = lambda s: calls.append(s) or g(s)  # noqa: E731
-    end = bracketed_root(counted, a, g(a), b, g(b), 1e-12)
+    counted = lambda s, scale: calls.append(s) or scale * g(s)  # noqa: E731 - the extra argument is passed on
+    end = bracketed_root(counted, (1.0,), a, g(a), b, g(b), 1e-12)
     assert g(end) < 0.0 and root <= end <= root + 1e-12 + 1e-15
     assert len(calls) <= calls_at_most

@@ -38,7 +38,7 @@ def test_energy_balance_along_a_trajectory():
     def f(t, z):
         x = list(z[:8])
         dissipated, supplied = flexjoint.power_flows(P, x, tau(t))
-        return flexjoint.derivatives(P, x, tau(t)) + [supplied - dissipated]
+        return flexjoint.derivatives(P, x, tau(t)) + (supplied - dissipated,)
 
     x0 = [0.3, -0.8, 0.1, 0.2, 0.05, -0.1, 0.2, 0.01]
     sol = solve_ivp(f, (0.0, 10.0), x0 + [0.0], method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
@@ -50,7 +50,7 @@ def test_energy_balance_along_a_trajectory():
 def test_equilibrium_set_is_at_rest():
     """Any q_l = q_m with p = 0 and tau = 0 is an equilibrium, with H = 0 (the set E)."""
     x = [-1.0, 1.0, -1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
-    assert flexjoint.derivatives(P, x, (0.0, 0.0)) == [0.0] * 8
+    assert flexjoint.derivatives(P, x, (0.0, 0.0)) == (0.0,) * 8
     assert flexjoint.hamiltonian(P, x) == 0.0
 
 

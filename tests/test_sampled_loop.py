@@ -98,8 +98,9 @@ def simulate(plant, controller, h, method, max_step, algorithm, delay, d, D_y, z
         if n_c and method == "euler":
             x_c = x_c + h * (A_c @ x_c + B_c @ ctrl_input)
         elif n_c:
-            x_c = np.array(rk4_integrate(lambda x, y_in=ctrl_input: list(A_c @ np.array(x) + B_c @ y_in), list(x_c), h,
-                                         max_step))
+            n = len(x_c)
+            x_c = np.array(rk4_integrate(lambda P, x, y_in: tuple(A_c @ np.array(x) + B_c @ y_in), None, ctrl_input,
+                                         list(x_c), h, max_step, [0.0] * n, [0.0] * n))
     held_y = list(reversed(to_ctrl)) + ([ctrl_input] if jacobi else [])
     held_u = list(reversed(to_plant)) + ([last] if d > 0 else [])
     return np.concatenate([x_p, x_c, *held_y, *held_u])

@@ -9,6 +9,7 @@ communication step.
 import dataclasses
 import functools
 
+from ..numerics import euler_step, rk4_integrate
 from ..parameters import choice, param, require, require_choices
 from ..signals import COMMANDS, H_C
 
@@ -86,3 +87,36 @@ def outputs(law, P, x_c, y):
     for _, compute in output_groups(law):
         values += compute(P, x_c, y)
     return values
+
+
+def advance_states(state_derivative, P, y, x_c, h, observer_method, max_step, z, out):
+    """A controller's states over one step of length ``h`` with its measurements ``y`` held.
+
+    Parameters
+    ----------
+    state_derivative : callable
+        The law's ``state_derivative(P, x_c, y)``.
+    P : object
+        The law's parameters.
+    y : sequence of float
+        The measurements, in the law's order.
+    x_c : sequence of float
+        The states at the start.
+    h : float
+        The step [s].
+    observer_method : str
+        ``"euler"``: one explicit Euler update, as a digital controller; ``"rk4"``: the held
+        continuous law, in RK4 sub-steps of at most ``max_step``.
+    max_step : float
+        The longest RK4 sub-step [s].
+    z, out : sequence of float
+        Buffers of the length of ``x_c`` (``out`` may be ``x_c``).
+
+    Returns
+    -------
+    sequence of float
+        ``out``, the states at the end.
+    """
+    if observer_method == "euler":
+        return euler_step(state_derivative, P, y, x_c, h, out)
+    return rk4_integrate(state_derivative, P, y, x_c, h, max_step, z, out)

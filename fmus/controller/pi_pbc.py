@@ -158,12 +158,14 @@ def velocities(P, memory, q, dq):
     """
     source = P.velocity_source
     if source == "measured":
-        return tuple(dq)
+        return dq[0], dq[1], dq[2], dq[3]
     if not memory.started:
-        return (0.0,) * len(q)
+        return 0.0, 0.0, 0.0, 0.0
     if source == "difference":
-        return tuple((now - before) / memory.h_prev for now, before in zip(q, memory.q_prev))
-    return tuple((now - z) / P.tau_v for now, z in zip(q, memory.z))
+        h, before = memory.h_prev, memory.q_prev
+        return (q[0] - before[0]) / h, (q[1] - before[1]) / h, (q[2] - before[2]) / h, (q[3] - before[3]) / h
+    tau_v, z = P.tau_v, memory.z
+    return (q[0] - z[0]) / tau_v, (q[1] - z[1]) / tau_v, (q[2] - z[2]) / tau_v, (q[3] - z[3]) / tau_v
 
 
 def next_memory(P, memory, q, h):
@@ -186,8 +188,10 @@ def next_memory(P, memory, q, h):
         z <- q + (z - q) exp(-h / tau_v), from z = q on the first step.
     """
     decay = math.exp(-h / P.tau_v)
-    z = memory.z if memory.started else q
-    return Memory(True, tuple(q), h, tuple(now + (before - now) * decay for now, before in zip(q, z)))
+    z = memory.z if memory.started else (q[0], q[1], q[2], q[3])
+    return Memory(True, (q[0], q[1], q[2], q[3]), h,
+                  (q[0] + (z[0] - q[0]) * decay, q[1] + (z[1] - q[1]) * decay,
+                   q[2] + (z[2] - q[2]) * decay, q[3] + (z[3] - q[3]) * decay))
 
 
 def control(P, x_c, y):
@@ -211,13 +215,14 @@ def equilibrium_states(P):
 
 def state_derivative(P, x_c, y):
     """The PI-PBC of Prop. 1 has no state."""
-    return []
+    return ()
 
 
 def storage(P, x_c, y):
     """H_c = 1/2 ||q_m - q_*||^2_{K_I} [J with k_tau = 1 N m/A]."""
     (K_I1, K_I2), (r1, r2) = P.K_I, P.q_ref
-    return 0.5 * (K_I1 * (y[2] - r1) ** 2 + K_I2 * (y[3] - r2) ** 2)
+    e1, e2 = y[2] - r1, y[3] - r2
+    return 0.5 * (K_I1 * (e1 * e1) + K_I2 * (e2 * e2))  # products, not ** 2: see flexjoint.hamiltonian
 
 
 def gain_conditions(P, plant):

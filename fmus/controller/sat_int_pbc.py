@@ -103,10 +103,10 @@ def state_derivative(P, x_c, y):
     """``d(x_cl, x_cm, sigma)/dt``: eq. ``xc`` and the sigma dynamics of Prop. 3."""
     (a1, a2), (b1, b2), (r1, r2), (k1, k2) = P.alpha_s, P.beta_s, P.q_ref, P.K_sigma
     s1, s2 = x_c[4], x_c[5]
-    d_sigma = [
+    d_sigma = (
         saturation.hessian(a1, b1, s1) * (y[2] - r1) - k1 * s1,
         saturation.hessian(a2, b2, s2) * (y[3] - r2) - k2 * s2,
-    ]
+    )
     return sat_pbc.state_derivative(P, x_c, y) + d_sigma
 
 

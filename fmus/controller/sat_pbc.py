@@ -126,12 +126,12 @@ def state_derivative(P, x_c, y):
     """Eq. ``xc``: ``d(x_cl, x_cm)/dt``."""
     g_l, g_m = gradients(P, x_c, y)
     R_cl, R_cm, K_c = P.R_cl, P.R_cm, P.K_c
-    return [
+    return (
         -R_cl[0] * g_l[0],
         -R_cl[1] * g_l[1],
         -R_cm[0] * (g_m[0] + K_c[0] * x_c[2]),
         -R_cm[1] * (g_m[1] + K_c[1] * x_c[3]),
-    ]
+    )
 
 
 def storage(P, x_c, y):

@@ -7,7 +7,6 @@ import functools
 import operator
 
 from ..glue.slave import Causality, GlueSlave, Status
-from ..numerics import euler_step, rk4_integrate
 from . import interface
 
 
@@ -60,11 +59,7 @@ class ControllerSlave(GlueSlave):
     def advance(self, current_time, step_size):
         if not self.law.STATES:
             return {}, Status.ok
-        y, state_derivative, P = self.measurements(), self.law.state_derivative, self._P
-
-        def f(x):
-            return state_derivative(P, x, y)
-
-        if self.observer_method == "euler":
-            return {"x_c": euler_step(f, self.x_c, step_size)}, Status.ok
-        return {"x_c": rk4_integrate(f, self.x_c, step_size, self.max_step)}, Status.ok
+        n = len(self.x_c)
+        x_c = interface.advance_states(self.law.state_derivative, self._P, self.measurements(), self.x_c, step_size,
+                                       self.observer_method, self.max_step, [0.0] * n, [0.0] * n)
+        return {"x_c": x_c}, Status.ok

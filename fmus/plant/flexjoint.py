@@ -70,10 +70,7 @@ FREE = (1.0, 1.0)
 
 @dataclasses.dataclass(frozen=True)
 class PlantParameters:
-    """Physical parameters (appendix table of the paper), the amplifier and the motor friction.
-
-    The motors with friction are worked out once, when the parameters are made (:func:`frictions`).
-    """
+    """Physical parameters (appendix table of the paper), the amplifier and the motor friction."""
 
     a1: float = param(0.148, "kg.m2", "Link inertia constant a1 of M_l", minimum=0.0)
     a2: float = param(0.073, "kg.m2", "Link inertia constant a2 of M_l", minimum=0.0)
@@ -115,8 +112,6 @@ class PlantParameters:
             if not math.isfinite(v_s) or (F_s > F_c and v_s <= 0.0):
                 raise ParameterError(f"PlantParameters: v_s{i} = {v_s!r} must be finite, and > 0 where F_s{i} > F_c{i}"
                                      f" (here F_s{i} = {F_s!r}, F_c{i} = {F_c!r})", (f"v_s{i}",))
-        motors = zip(pair(self, "F_s"), pair(self, "F_c"), pair(self, "v_s"))  # computed once: the RHS reads it
-        object.__setattr__(self, "_frictions", tuple((i, *m) for i, m in enumerate(motors) if m[0] > 0.0))
         if self.a1 * self.a2 <= self.b**2:
             raise ParameterError(
                 f"PlantParameters: a1*a2 = {self.a1 * self.a2:.6g} must exceed b^2 = {self.b**2:.6g}"
@@ -164,7 +159,7 @@ def velocities(P, x):
     """Velocities ``(v_l1, v_l2, v_m1, v_m2) = M^{-1}(q_l2) p`` [rad/s]."""
     m11, m12, m22 = link_inertia(P, x[1])
     det = m11 * m22 - m12 * m12
-    p_l1, p_l2, p_m1, p_m2 = x[4:8]
+    p_l1, p_l2, p_m1, p_m2 = x[4], x[5], x[6], x[7]
     return (
         (m22 * p_l1 - m12 * p_l2) / det,
         (m11 * p_l2 - m12 * p_l1) / det,
@@ -180,17 +175,16 @@ def momenta(P, q_l2, v):
 
 
 def hamiltonian(P, x, v=None):
-    """Stored energy H(q, p) [J]: kinetic plus spring energy; +inf where it overflows (H >= 0).
+    """Stored energy H(q, p) [J]: kinetic plus spring energy (+inf where it overflows).
 
-    ``v`` is :func:`velocities` at ``x``, if the caller has it already.
+    ``v`` is :func:`velocities` at ``x``, if the caller has it already. The squares are products,
+    which round alike wherever these functions run (``d ** 2`` is the C library's ``pow``, which
+    a compiler replaces by ``d * d``).
     """
     v = velocities(P, x) if v is None else v
     kinetic = 0.5 * (x[4] * v[0] + x[5] * v[1] + x[6] * v[2] + x[7] * v[3])
-    try:
-        spring = 0.5 * (P.k_s1 * (x[0] - x[2]) ** 2 + P.k_s2 * (x[1] - x[3]) ** 2)
-    except OverflowError:  # float ** raises where * would give inf
-        return math.inf
-    return kinetic + spring
+    d1, d2 = x[0] - x[2], x[1] - x[3]
+    return kinetic + 0.5 * (P.k_s1 * (d1 * d1) + P.k_s2 * (d2 * d2))
 
 
 def _amplifier(i_m, i_max, i_dz):
@@ -212,6 +206,21 @@ def motor_torque(P, i_m1, i_m2):
     return P.k_tau1 * _amplifier(i_m1, P.i_max1, P.i_dz1), P.k_tau2 * _amplifier(i_m2, P.i_max2, P.i_dz2)
 
 
+def commands_finite(i_m):
+    """True if both commands of ``i_m = (i_m1, i_m2)`` are finite (else :func:`motor_torque` switches a motor off).
+
+    Parameters
+    ----------
+    i_m : sequence of float
+        The current commands, in the order of :data:`INPUTS`.
+
+    Returns
+    -------
+    bool
+    """
+    return math.isfinite(i_m[0]) and math.isfinite(i_m[1])
+
+
 def non_finite_commands(i_m):
     """The commands of ``i_m = (i_m1, i_m2)`` that are not finite, as ``(name, value)`` pairs.
 
@@ -225,19 +234,19 @@ def non_finite_commands(i_m):
     list of tuple
         ``(name, value)`` for each command whose motor :func:`motor_torque` switches off.
     """
-    if all(map(math.isfinite, i_m)):  # the usual case, without a list per command
+    if commands_finite(i_m):  # the usual case, without a list per command
         return []
     return [(signal.name, value) for signal, value in zip(INPUTS, i_m) if not math.isfinite(value)]
 
 
 def derivatives(P, x, tau):
     """Right-hand side of eq. ``sys``: ``dx/dt`` for state ``x`` and torques ``tau``."""
-    q_l1, q_l2, q_m1, q_m2 = x[0:4]
+    q_l1, q_l2, q_m1, q_m2 = x[0], x[1], x[2], x[3]
     v_l1, v_l2, v_m1, v_m2 = velocities(P, x)
     spring1 = P.k_s1 * (q_l1 - q_m1)
     spring2 = P.k_s2 * (q_l2 - q_m2)
     kinetic_q_l2 = P.b * math.sin(q_l2) * v_l1 * (v_l1 + v_l2)
-    return [
+    return (
         v_l1,
         v_l2,
         v_m1,
@@ -246,7 +255,7 @@ def derivatives(P, x, tau):
         -spring2 - kinetic_q_l2 - P.D_l2 * v_l2,
         spring1 - P.D_m1 * v_m1 + tau[0],
         spring2 - P.D_m2 * v_m2 + tau[1],
-    ]
+    )
 
 
 def other_torques(P, x, tau):
@@ -254,9 +263,18 @@ def other_torques(P, x, tau):
     return P.k_s1 * (x[0] - x[2]) + tau[0], P.k_s2 * (x[1] - x[3]) + tau[1]
 
 
-def frictions(P):
-    """``(i, F_s, F_c, v_s)`` of each motor i (0 or 1) that has friction (``F_s > 0``; ``F_c <= F_s``)."""
-    return P._frictions
+def has_friction(P):
+    """True if a motor has friction (``F_s > 0``; then ``F_c <= F_s``): the plant is then a hybrid system.
+
+    Parameters
+    ----------
+    P : PlantParameters
+
+    Returns
+    -------
+    bool
+    """
+    return P.F_s1 > 0.0 or P.F_s2 > 0.0
 
 
 def settled_mode(P, x, tau, mode):
@@ -274,24 +292,22 @@ def settled_mode(P, x, tau, mode):
 
     Returns
     -------
-    list of float
+    tuple of float
         The mode; a motor without friction is never stuck.
     """
-    T, mode = other_torques(P, x, tau), list(mode)
-    for i, F_s, _, _ in frictions(P):
-        mode[i] = friction.settled(x[6 + i], T[i], F_s)
-    return mode
+    T1, T2 = other_torques(P, x, tau)
+    return (friction.settled(x[6], T1, P.F_s1) if P.F_s1 > 0.0 else mode[0],
+            friction.settled(x[7], T2, P.F_s2) if P.F_s2 > 0.0 else mode[1])
 
 
 def friction_torques(P, x, tau, mode):
     """The friction torques ``(F_f1, F_f2)`` [N m] on the motors in ``mode`` (0 on a motor without friction)."""
-    motors = frictions(P)
-    if not motors:
+    if not has_friction(P):
         return 0.0, 0.0
-    T, F_f = other_torques(P, x, tau), [0.0, 0.0]
-    for i, F_s, F_c, v_s in motors:
-        F_f[i] = friction.friction_torque(mode[i], x[6 + i] / (P.I_m1, P.I_m2)[i], T[i], F_s, F_c, v_s)
-    return tuple(F_f)
+    T1, T2 = other_torques(P, x, tau)
+    F_f1 = friction.friction_torque(mode[0], x[6] / P.I_m1, T1, P.F_s1, P.F_c1, P.v_s1) if P.F_s1 > 0.0 else 0.0
+    F_f2 = friction.friction_torque(mode[1], x[7] / P.I_m2, T2, P.F_s2, P.F_c2, P.v_s2) if P.F_s2 > 0.0 else 0.0
+    return F_f1, F_f2
 
 
 def derivatives_in_mode(P, x, tau, mode):
@@ -300,13 +316,19 @@ def derivatives_in_mode(P, x, tau, mode):
     A stuck motor's ``dq_m/dt`` and ``dp_m/dt`` are exactly 0 (its friction balances ``T``), so the
     integrator leaves its ``q_m`` and ``p_m`` unchanged bit for bit.
     """
-    dx, T = derivatives(P, x, tau), other_torques(P, x, tau)
-    for i, F_s, F_c, v_s in frictions(P):
-        if mode[i] == friction.STUCK:
-            dx[2 + i] = dx[6 + i] = 0.0
-        else:
-            dx[6 + i] += friction.friction_torque(mode[i], dx[2 + i], T[i], F_s, F_c, v_s)
-    return dx
+    dx, (T1, T2) = derivatives(P, x, tau), other_torques(P, x, tau)
+    dq_m1, dp_m1 = _motor_in_mode(mode[0], dx[2], dx[6], T1, P.F_s1, P.F_c1, P.v_s1)
+    dq_m2, dp_m2 = _motor_in_mode(mode[1], dx[3], dx[7], T2, P.F_s2, P.F_c2, P.v_s2)
+    return dx[0], dx[1], dq_m1, dq_m2, dx[4], dx[5], dp_m1, dp_m2
+
+
+def _motor_in_mode(mode, dq_m, dp_m, T, F_s, F_c, v_s):
+    """``(dq_m/dt, dp_m/dt)`` of one motor: as without friction where it has none, 0 while stuck, else plus ``F_f``."""
+    if not F_s > 0.0:
+        return dq_m, dp_m
+    if mode == friction.STUCK:
+        return 0.0, 0.0
+    return dq_m, dp_m + friction.friction_torque(mode, dq_m, T, F_s, F_c, v_s)
 
 
 def check_mode(P, x, mode):
@@ -325,7 +347,7 @@ def check_mode(P, x, mode):
     ValueError
         A value other than -1, 0, 1; a motor without friction stuck; a stuck motor with ``p_m != 0``.
     """
-    with_friction = {i for i, *_ in frictions(P)}
+    with_friction = {i for i, F_s in enumerate((P.F_s1, P.F_s2)) if F_s > 0.0}
     for i, m in enumerate(mode):
         if m not in (-1.0, friction.STUCK, 1.0):
             raise ValueError(f"mode[{i}] = {m!r} must be -1, 0 (stuck) or 1")
@@ -335,7 +357,7 @@ def check_mode(P, x, mode):
 
 def measured(P, x, v=None):
     """The signals of :data:`MEASURED` (angles, then their rates) at state ``x`` (``v`` as in :func:`hamiltonian`)."""
-    return (*x[0:4], *(velocities(P, x) if v is None else v))
+    return (x[0], x[1], x[2], x[3]) + (velocities(P, x) if v is None else v)
 
 
 def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
@@ -346,7 +368,7 @@ def outputs(P, x, i_m, faulted=False, mode=None, tau=None):
     angles alone computes nothing.
     """
     v = velocities(P, x)
-    return (*measured(P, x, v), *derived_outputs(P, x, i_m, faulted, mode, tau, v))
+    return measured(P, x, v) + derived_outputs(P, x, i_m, faulted, mode, tau, v)
 
 
 def derived_outputs(P, x, i_m, faulted=False, mode=None, tau=None, v=None):
@@ -357,11 +379,11 @@ def derived_outputs(P, x, i_m, faulted=False, mode=None, tau=None, v=None):
     the last step ended in; None takes the one the state and commands imply (:func:`settled_mode`).
     ``tau`` is :func:`motor_torque` of ``i_m``, and ``v`` :func:`velocities` at ``x``, if the caller has them.
     """
-    fault = 1.0 if faulted or non_finite_commands(i_m) else 0.0
-    tau = motor_torque(P, *i_m) if tau is None else tau
+    fault = 1.0 if faulted or not commands_finite(i_m) else 0.0
+    tau = motor_torque(P, i_m[0], i_m[1]) if tau is None else tau
     mode = settled_mode(P, x, tau, FREE) if mode is None else mode
-    stuck = [1.0 if m == friction.STUCK else 0.0 for m in mode]
-    return (hamiltonian(P, x, v), *tau, *friction_torques(P, x, tau, mode), *stuck, fault)
+    stuck = (1.0 if mode[0] == friction.STUCK else 0.0, 1.0 if mode[1] == friction.STUCK else 0.0)
+    return (hamiltonian(P, x, v),) + tau + friction_torques(P, x, tau, mode) + stuck + (fault,)
 
 
 def power_flows(P, x, tau, mode=None):

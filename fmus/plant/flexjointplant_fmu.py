@@ -64,7 +64,7 @@ class FlexJointPlant(GlueSlave):
         self._tol = self.build_parameters(Tolerances)
         self.x = self.build_parameters(flexjoint.InitialState).state(self._P)
         tau = flexjoint.motor_torque(self._P, *self.commands())  # at rest with |T| <= F_s: stuck
-        self.motor_mode = flexjoint.settled_mode(self._P, self.x, tau, flexjoint.FREE)
+        self.motor_mode = list(flexjoint.settled_mode(self._P, self.x, tau, flexjoint.FREE))
 
     def derived(self, values):
         self.build_parameters(flexjoint.InitialState, values)
@@ -79,8 +79,9 @@ class FlexJointPlant(GlueSlave):
             if name not in self._off:
                 self.log(f"t = {current_time!r}: input {name} = {value!r} is not a finite current command:"
                          f" its motor is off (zero torque); output fault = 1", Status.warning)
-        tau = self.torques(i_m)
-        x, h_next, mode = motion.step(self._P, self.x, tau, self.motor_mode, step_size, self._tol, self.h_next)
+        tau, mode = self.torques(i_m), list(self.motor_mode)
+        x, h_next, _ = motion.step(self._P, list(self.x), tau, mode, step_size, self._tol, self.h_next,
+                                   *motion.buffers(len(self.x)))
         values = {"x": x, "h_next": h_next, "motor_mode": mode, "faulted": self.faulted or bool(off),
                   "_off": tuple(n for n, _ in off) if off else ()}
         return values, Status.warning if off else Status.ok

@@ -57,7 +57,8 @@ def slip_magnitude(v, F_s, F_c, v_s):
     """
     if F_s == F_c:  # pure Coulomb: v_s plays no part (and may be 0)
         return F_c
-    return F_c + (F_s - F_c) * math.exp(-((v / v_s) ** 2))
+    r = v / v_s
+    return F_c + (F_s - F_c) * math.exp(-(r * r))  # a product, not r ** 2: see flexjoint.hamiltonian
 
 
 def friction_torque(mode, v, T, F_s, F_c, v_s):

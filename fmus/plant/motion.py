@@ -13,81 +13,94 @@ from ..numerics import dopri5_hybrid, dopri5_integrate
 from . import flexjoint, friction
 
 
-def hybrid_system(P, tau):
-    """The plant with friction as :func:`fmus.numerics.dopri5_hybrid` takes it, for constant torques ``tau``.
+def derivatives(P, x, held):
+    """The right-hand side with friction, ``held = (tau, mode)``: :func:`fmus.plant.flexjoint.derivatives_in_mode`."""
+    return flexjoint.derivatives_in_mode(P, x, held[0], held[1])
+
+
+def events(P, x, held):
+    """The event functions of the motors, ``held = (tau, mode)``: :func:`friction.event` (1 for a motor without friction).
 
     Parameters
     ----------
     P : PlantParameters
-    tau : tuple of float
-        The applied torques over the step [N m].
+    x : sequence of float
+        The state.
+    held : tuple
+        The torques over the step [N m] and the mode (its buffer).
 
     Returns
     -------
-    f : callable
-        ``f(mode, x)``: :func:`fmus.plant.flexjoint.derivatives_in_mode`.
-    events : callable
-        ``events(mode, x)``: :func:`friction.event` of each motor with friction.
-    switch : callable
-        ``switch(mode, x, hit)``: at the events ``hit``, a slipping motor is set at rest (``p_m = 0``);
-        then each of them takes the mode of :func:`friction.at_rest`. Components of ``x`` beyond the
-        plant's eight pass through untouched.
+    tuple of float
+        Per motor, >= 0 while its mode holds.
     """
-    motors = flexjoint.frictions(P)
-
-    def events(mode, x):
-        T = flexjoint.other_torques(P, x, tau)
-        return [friction.event(mode[i], x[6 + i], T[i], F_s) for i, F_s, _, _ in motors]
-
-    def switch(mode, x, hit):
-        T, mode, x = flexjoint.other_torques(P, x, tau), list(mode), list(x)
-        for j in hit:
-            i, F_s = motors[j][:2]
-            if mode[i] != friction.STUCK:  # its velocity has reached zero
-                x[6 + i] = 0.0
-            mode[i] = friction.at_rest(T[i], F_s)
-        return mode, x
-
-    return (lambda mode, x: flexjoint.derivatives_in_mode(P, x, tau, mode)), events, switch
+    (T1, T2), mode = flexjoint.other_torques(P, x, held[0]), held[1]
+    return (friction.event(mode[0], x[6], T1, P.F_s1) if P.F_s1 > 0.0 else 1.0,
+            friction.event(mode[1], x[7], T2, P.F_s2) if P.F_s2 > 0.0 else 1.0)
 
 
-def step(P, x, tau, mode, duration, tol, h_start):
+def switch(P, x, held, g):
+    """At the events ``g[i] < 0``: a slipping motor is set at rest (``p_m = 0``); then it takes :func:`friction.at_rest`.
+
+    ``x`` and the mode in ``held = (tau, mode)`` change in place. Components of ``x`` beyond the
+    plant's eight pass through untouched.
+    """
+    (T1, T2), mode = flexjoint.other_torques(P, x, held[0]), held[1]
+    if g[0] < 0.0:
+        _switch_motor(x, mode, 0, T1, P.F_s1)
+    if g[1] < 0.0:
+        _switch_motor(x, mode, 1, T2, P.F_s2)
+
+
+def _switch_motor(x, mode, i, T, F_s):
+    if mode[i] != friction.STUCK:  # its velocity has reached zero
+        x[6 + i] = 0.0
+    mode[i] = friction.at_rest(T, F_s)
+
+
+def buffers(n):
+    """Fresh buffers for :func:`step` of a state of length ``n``: ``(z, x_new, dense)``."""
+    return [0.0] * n, [0.0] * n, tuple([0.0] * n for _ in range(5))
+
+
+def step(P, x, tau, mode, duration, tol, h_start, z, x_new, dense):
     """Advance the plant over one communication step with the torques ``tau`` held.
 
     Without friction (``F_s1 = F_s2 = 0``) this is :func:`fmus.numerics.dopri5_integrate` of
     :func:`fmus.plant.flexjoint.derivatives`, exactly as before friction existed. With friction, the
     step starts in :func:`fmus.plant.flexjoint.settled_mode` and :func:`fmus.numerics.dopri5_hybrid`
-    locates the stick/slip switches inside it (:func:`hybrid_system`).
+    locates the stick/slip switches inside it (:func:`derivatives`, :func:`events`, :func:`switch`).
 
     Parameters
     ----------
     P : PlantParameters
-    x : list of float
-        The state at the start.
+    x : sequence of float
+        The state at the start; overwritten.
     tau : tuple of float
         The applied torques [N m].
     mode : sequence of float
-        The mode the last step ended in.
+        The mode the last step ended in; changed in place to the mode at the end.
     duration : float
         The step [s].
     tol : Tolerances
         The integrator's tolerances.
     h_start : float
         The internal step proposal [s] of the last step.
+    z, x_new : sequence of float
+        Buffers of the length of ``x`` (:func:`buffers` makes them).
+    dense : tuple
+        Five more, for the continuous extension of a step with friction.
 
     Returns
     -------
-    x : list of float
-        The state at the end.
+    x : sequence of float
+        The state at the end: one of the buffers ``x`` and ``x_new``.
     h_next : float
         The internal step proposal for the next step.
-    mode : list of float
-        The mode at the end.
+    spare : sequence of float
+        The other buffer.
     """
-    if not flexjoint.frictions(P):
-        derivatives = flexjoint.derivatives
-        f = lambda z: derivatives(P, z, tau)  # noqa: E731
-        x, h_next = dopri5_integrate(f, x, duration, tol.rtol, tol.atol, h_start)
-        return x, h_next, list(mode)
-    f, events, switch = hybrid_system(P, tau)
-    return dopri5_hybrid(f, events, switch, x, flexjoint.settled_mode(P, x, tau, mode), duration, tol, h_start)
+    if not flexjoint.has_friction(P):
+        return dopri5_integrate(flexjoint.derivatives, P, tau, x, duration, tol.rtol, tol.atol, h_start, z, x_new)
+    mode[0], mode[1] = flexjoint.settled_mode(P, x, tau, mode)
+    return dopri5_hybrid(derivatives, events, switch, P, (tau, mode), x, duration, tol, h_start, z, x_new, dense)

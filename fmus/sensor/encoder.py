@@ -73,6 +73,8 @@ def _check(self):
     require_whole(self, COUNTS + ("seed",))
     require(self, NOISE_STDS, positive=False)
     require_finite(self, OFFSETS)
+    for stem, fields in (("counts", COUNTS), ("noise_stds", NOISE_STDS), ("offsets", OFFSETS)):
+        object.__setattr__(self, stem, tuple(getattr(self, name) for name in fields))  # what the equations read
 
 
 EncoderParameters = dataclasses.make_dataclass(
@@ -109,7 +111,8 @@ def channel(P, c):
     tuple of float
         ``(counts, noise_std, offset)`` of that channel.
     """
-    return getattr(P, f"counts_{c}"), getattr(P, f"noise_std_{c}"), getattr(P, f"offset_{c}")
+    i = CHANNELS.index(c)
+    return P.counts[i], P.noise_stds[i], P.offsets[i]
 
 
 def quantise(q, q_start, counts):
@@ -162,12 +165,16 @@ def outputs(P, q, q_start, noise):
         ``quantise(q, q_start, counts) + (offset + noise_std n_k)`` per channel, the error added only
         where it is not 0.
     """
-    measured = []
-    for c, q_c, start, n in zip(CHANNELS, q, q_start, noise):
-        counts, std, offset = channel(P, c)
-        y, error = quantise(q_c, start, counts), offset + std * n
-        measured.append(y + error if error else y)  # an ideal channel: y itself, even for q = -0.0
-    return tuple(measured)
+    return (_measured(P.counts[0], P.noise_stds[0], P.offsets[0], q[0], q_start[0], noise[0]),
+            _measured(P.counts[1], P.noise_stds[1], P.offsets[1], q[1], q_start[1], noise[1]),
+            _measured(P.counts[2], P.noise_stds[2], P.offsets[2], q[2], q_start[2], noise[2]),
+            _measured(P.counts[3], P.noise_stds[3], P.offsets[3], q[3], q_start[3], noise[3]))
+
+
+def _measured(counts, std, offset, q, q_start, n):
+    """One channel's measured angle: its count, plus the error where the error is not 0."""
+    y, error = quantise(q, q_start, counts), offset + std * n
+    return y + error if error else y  # an ideal channel: y itself, even for q = -0.0
 
 
 def noise_generator(seed):

@@ -100,7 +100,8 @@ def _encoder_left_out(component, channels):
 def _plant_left_out(P):
     """The plant's motor friction and amplifier dead zone, where its parameters give them."""
     out = []
-    motors = [f"motor {i + 1}: F_s = {F_s:g}, F_c = {F_c:g} N m" for i, F_s, F_c, _ in flexjoint.frictions(P)]
+    motors = [f"motor {i}: F_s = {getattr(P, f'F_s{i}'):g}, F_c = {getattr(P, f'F_c{i}'):g} N m" for i in (1, 2)
+              if getattr(P, f"F_s{i}") > 0.0]
     if motors:
         out.append(f"friction ({'; '.join(motors)})")
     zones = [f"motor {i}: {getattr(P, f'i_dz{i}'):g} A" for i in (1, 2) if getattr(P, f"i_dz{i}")]

@@ -110,7 +110,7 @@ def linear_models(law, law_P, plant_P):
 
     def plant_f(v):
         x, u = list(v[:8]), v[8:]
-        return flexjoint.derivatives(plant_P, x, [plant_P.k_tau1 * u[0], plant_P.k_tau2 * u[1]]) + [0.0, 0.0]
+        return list(flexjoint.derivatives(plant_P, x, [plant_P.k_tau1 * u[0], plant_P.k_tau2 * u[1]])) + [0.0, 0.0]
 
     J = linearization.jacobian(plant_f, np.concatenate([x_eq, [0.0, 0.0]]))
     A_p, B_p = J[:8, :8], J[:8, 8:]
@@ -121,7 +121,7 @@ def linear_models(law, law_P, plant_P):
 
     def ctrl_f(v):
         x_c, y = list(v[:n_c]), list(v[n_c:])
-        return law.state_derivative(law_P, x_c, y) + list(law.control(law_P, x_c, y))
+        return list(law.state_derivative(law_P, x_c, y)) + list(law.control(law_P, x_c, y))
 
     Jc = linearization.jacobian(lambda v: ctrl_f(v) + [0.0] * (n_c + n_y - n_c - 2),
                                 np.concatenate([xc_eq, y_eq]))[: n_c + 2]
