@@ -8,6 +8,6 @@ The Python API (see :mod:`orchestrator.api`)::
     fc.analyze(scenario)["max_stable_step"]    # [s]
 """
 from .api import analyze, load, montecarlo, override, run, sweep
+from .version import __version__
 
-__version__ = "0.1.0"
 __all__ = ["load", "override", "run", "sweep", "montecarlo", "analyze", "__version__"]

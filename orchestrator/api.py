@@ -1,4 +1,4 @@
-"""The Python API for notebooks and scripts: load a scenario, override keys, run, sweep, Monte Carlo, analyze.
+"""The Python API for notebooks and scripts: load a scenario, override keys, run, sweep, Monte Carlo, analyze, paper.
 
 Each function takes a validated :class:`~orchestrator.cosim.scenario.Scenario`
 and resolves its parameters once (:func:`orchestrator.cosim.resolve.resolve`),
@@ -35,7 +35,7 @@ def load(path, overrides=None):
         Every problem of the file or of the overrides, each naming the key.
     """
     from .cosim.resolve import resolve
-    from .cosim.scenario import load as load_file
+    from .interop.sources import load as load_file
 
     scenario = load_file(path)
     if overrides:
@@ -63,7 +63,8 @@ def override(scenario, values):
         An override that makes the scenario invalid.
     """
     from .cosim.resolve import resolve
-    from .cosim.scenario import apply, validate
+    from .cosim.overrides import apply
+    from .cosim.scenario import validate
 
     raw = scenario.raw
     for key, value in values.items():
@@ -103,19 +104,17 @@ def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", tab
     FlexcosimError
         A scenario, FMU or output-folder problem.
     """
-    from .cosim import interrupts, master, provenance
+    from .cosim import interrupts, metrics, runs
     from .cosim.resolve import resolve
-    from .cosim.system import declared_set_point, open_system
-    from .experiments import metrics, runs
+    from .presentation.figures import Figures
 
     resolved = resolve(scenario)
     fmu_dir = _fmu_dir(fmu_dir)
     if out is not None:
-        return runs.run(resolved, out, fmu_dir, figures, figure_format, table_format)[0]
-    with interrupts.deferred() as stop, open_system(resolved, fmu_dir) as system:  # Ctrl-C between samples
-        res = master.run(system, scenario, stop)
-        res.info["q_ref"] = resolved.set_point or declared_set_point(system.controller)
-        res.info.update(provenance.describe(resolved, system))
+        drawer = Figures(figure_format) if figures else None
+        return runs.run(resolved, out, fmu_dir, drawer, table_format)[0]
+    with interrupts.deferred() as stop:  # Ctrl-C between samples
+        res = runs.simulate(resolved, fmu_dir, stop)
     res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     return res
 
@@ -151,10 +150,12 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, 
     FlexcosimError
         A bad value in any run (named), an FMU, output-folder or cluster problem.
     """
-    from .experiments import sweeps
+    from .presentation.figures import Figures
+    from .studies import sweeps
 
     return sweeps.sweep(scenario, out, _fmu_dir(fmu_dir), _jobs(jobs, cluster, scheduler),
-                        log=lambda line: None, cluster=cluster, scheduler=scheduler, table_format=table_format)
+                        log=lambda line: None, cluster=cluster, scheduler=scheduler, table_format=table_format,
+                        figures=Figures())
 
 
 def _jobs(jobs, cluster, scheduler):
@@ -193,11 +194,12 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
     FlexcosimError
         Bad input (a ``[montecarlo]`` key, N, the seed), an FMU, output-folder or cluster problem.
     """
-    from .experiments import montecarlo as studies
+    from .presentation.figures import Figures
+    from .studies import montecarlo as studies
 
     return studies.montecarlo(scenario, out, _fmu_dir(fmu_dir), samples, seed,
                               jobs=_jobs(jobs, cluster, scheduler), cluster=cluster, scheduler=scheduler, tables=tables,
-                              log=lambda line: None, table_format=table_format)
+                              log=lambda line: None, table_format=table_format, figures=Figures())
 
 
 def analyze(scenario, scan=True):
@@ -226,3 +228,38 @@ def analyze(scenario, scan=True):
     from .cosim.resolve import resolve
 
     return analyze_resolved(resolve(scenario), scan)
+
+
+def paper(out, fmu_dir=None, jobs=2, scenarios_dir=None, log=None):
+    """Run the paper's experiments, the step study and the hardware study, and write ``out/report.md``.
+
+    Parameters
+    ----------
+    out : path-like
+        Output folder (created if missing): every run's table, JSON and figures, the studies'
+        folders, ``step_study_comparison.csv`` and ``report.md``.
+    fmu_dir : path-like, optional
+        Where flexcosim's own FMUs are built; default ``build/fmus`` in a checkout, else a per-user cache.
+    jobs : int
+        Parallel runs of the studies.
+    scenarios_dir : path-like, optional
+        The folder of the paper's scenario files (default: the checkout's ``scenarios/``).
+    log : callable, optional
+        Called with one progress line per experiment and per study.
+
+    Returns
+    -------
+    pathlib.Path
+        The path of ``report.md``.
+
+    Raises
+    ------
+    FlexcosimError
+        A scenario is missing or invalid, or an FMU or output-folder problem.
+    """
+    from .presentation import report
+    from .presentation.figures import Figures
+    from .studies import paper as studies
+
+    found = studies.paper(out, _fmu_dir(fmu_dir), jobs, scenarios_dir, log or (lambda line: None), Figures())
+    return report.write(found, Path(out))

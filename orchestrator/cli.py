@@ -10,7 +10,9 @@ FMUS = "build/fmus"  # in a checkout; elsewhere a per-user cache (orchestrator.f
 
 def _resolved(args):
     from .cosim.resolve import resolve
-    from .cosim.scenario import ScenarioError, blame_overrides, load
+    from .cosim.overrides import blame_overrides
+    from .errors import ScenarioError
+    from .interop.sources import load
 
     try:
         return resolve(load(args.scenario, args.set))
@@ -40,13 +42,15 @@ def _list(args):
 
 
 def _run(args):
-    from .experiments.runs import run
+    from .cosim.runs import run
+    from .presentation.figures import Figures
 
     if args.out == "-" and args.format != "csv":
         from .errors import FlexcosimError
 
         raise FlexcosimError(f"--out - writes the table to stdout as CSV; --format {args.format} needs a folder "
                              f"(--out DIR)")
+    figures = Figures(args.figure_format)
     resolved = _resolved(args)
     if resolved.scenario.sweep:
         keys = ", ".join(k for k, _ in resolved.scenario.sweep)
@@ -57,7 +61,7 @@ def _run(args):
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
     if args.out == "-":  # the table on stdout, for a pipe; what would be printed goes to stderr
         return _run_to_stdout(resolved, args.fmus)
-    res, m = run(resolved, args.out, args.fmus, figure_format=args.figure_format, table_format=args.format)
+    res, m = run(resolved, args.out, args.fmus, figures, table_format=args.format)
     for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
         print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
@@ -68,7 +72,7 @@ def _run(args):
 
 
 def _plot(args):
-    from .experiments.figures import plot
+    from .presentation.result_plot import plot
 
     print(f"figure: {plot(args.result, args.signals, args.out, args.figure_format)}")
 
@@ -93,21 +97,25 @@ def _where(args):
 
 
 def _sweep(args):
-    from .experiments.sweeps import sweep
+    from .presentation.figures import Figures
+    from .studies.sweeps import sweep
 
     scenario = _resolved(args).scenario
     if scenario.montecarlo:
         print(f"flexcosim sweep: note: {args.scenario} has a [montecarlo] table; this runs its base scenario only "
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
-    summary = sweep(scenario, args.out, args.fmus, replace=args.replace, table_format=args.format, **_where(args))
+    summary = sweep(scenario, args.out, args.fmus, replace=args.replace, table_format=args.format, figures=Figures(),
+                    **_where(args))
     print(f"summary: {Path(args.out) / 'summary.csv'} ({len(summary)} runs)")
 
 
 def _montecarlo(args):
-    from .experiments.montecarlo import montecarlo
+    from .presentation.figures import Figures
+    from .studies.montecarlo import montecarlo
 
     study = montecarlo(_resolved(args).scenario, args.out, args.fmus, samples=args.samples, seed=args.seed,
-                       replace=args.replace, tables=args.tables, table_format=args.format, **_where(args))
+                       replace=args.replace, tables=args.tables, table_format=args.format, figures=Figures(),
+                       **_where(args))
     print(f"montecarlo: {Path(args.out) / 'montecarlo.csv'} ({study.describe()}); "
           f"statistics: {Path(args.out) / 'montecarlo.json'}")
 
@@ -161,9 +169,9 @@ def _crosscheck(args):
 
 
 def _paper(args):
-    from .experiments.paper import paper
+    from .api import paper
 
-    report = paper(args.out, args.fmus, args.jobs, args.scenarios)
+    report = paper(args.out, args.fmus, args.jobs, args.scenarios, log=print)
     print(f"report: {report}")
 
 
@@ -193,7 +201,7 @@ def _table_format(p, which="each run's table"):
 def make_parser():
     parser = argparse.ArgumentParser(prog="flexcosim", description="Co-simulate the paper's flexible-joint robot "
                                      "and its saturated PBCs as FMI 2.0 FMUs.")
-    from . import __version__
+    from .version import __version__
 
     parser.add_argument("--version", action="version", version=f"flexcosim {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)

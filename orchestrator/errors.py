@@ -1,4 +1,4 @@
-"""Errors that the command line reports as a message, without a traceback."""
+"""Errors that the command line reports as a message, without a traceback: bad input, failed builds, lost workers."""
 
 
 class FlexcosimError(Exception):
@@ -11,3 +11,14 @@ class PostprocessError(FlexcosimError):
 
 class WorkerLost(FlexcosimError):
     """A worker process died under a run (killed, or out of memory); the runs finished before it are kept."""
+
+
+class ScenarioError(FlexcosimError):
+    """One or more problems in a scenario; ``problems`` lists them."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("\n  ".join(["invalid scenario:"] + self.problems))
+
+    def __reduce__(self):  # so that it survives the trip back from a sweep worker
+        return type(self), (self.problems,)

@@ -15,8 +15,9 @@ from fmus.numerics import rk4_integrate
 from fmus.plant.flexjoint import PlantParameters
 from orchestrator.analysis import linearization
 from orchestrator.analysis import sampled_data as analysis
-from orchestrator.cosim.scenario import ScenarioError, apply, load
-from orchestrator.experiments import metrics
+from orchestrator.cosim.overrides import apply
+from orchestrator.cosim.scenario import ScenarioError, load
+from orchestrator.cosim import metrics
 
 PLANT = PlantParameters()
 KEYS = {"conditions", "eigenvalues", "hurwitz", "spectral_radius", "max_stable_step"}

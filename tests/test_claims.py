@@ -7,8 +7,9 @@ import pandas as pd
 import pytest
 
 from orchestrator.cosim.results import Results
-from orchestrator.experiments import claims
-from orchestrator.experiments.metrics import compute
+from orchestrator.presentation.report import claims_markdown
+from orchestrator.studies import claims
+from orchestrator.cosim.metrics import compute
 
 Q_REF = (-1.0, 1.0)
 T = np.linspace(0.0, 20.0, 2001)
@@ -73,7 +74,7 @@ def test_the_verdicts_follow_the_numbers():
 
 
 def test_the_table_is_markdown_with_one_row_per_claim():
-    text = claims.markdown(claims.claims(synthetic(0.5, 0.3, 0.5, 1.0), Q_REF))
+    text = claims_markdown(claims.claims(synthetic(0.5, 0.3, 0.5, 1.0), Q_REF))
     rows = [line for line in text.splitlines() if line.startswith("| ") and "---" not in line]
     assert len(rows) == 1 + 4 and all(len(re.findall(r"(?<!\\)\|", line)) == 5 for line in rows)
     assert "sech^2" in text  # Prop. 3 not holding is explained from sigma's law

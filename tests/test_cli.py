@@ -19,7 +19,7 @@ import pytest
 from orchestrator import cli
 from orchestrator.cosim import results
 from orchestrator.cosim.scenario import expand, load
-from orchestrator.experiments import hardware, paper
+from orchestrator.studies import hardware, paper
 
 ROOT = Path(__file__).resolve().parents[1]
 C1 = str(ROOT / "scenarios" / "paper_c1.toml")

@@ -19,8 +19,10 @@ from helpers import group_gone, start_cli as start
 from orchestrator import cli
 from orchestrator.cosim.resolve import resolve
 from orchestrator.cosim.scenario import validate
+from orchestrator import storage
 from orchestrator.errors import FlexcosimError
-from orchestrator.experiments import runspecs, sweeps, worker
+from orchestrator.execution import runspecs, worker
+from orchestrator.studies import sweeps
 
 ROOT = Path(__file__).resolve().parents[1]
 # 4 runs of 1.5 s: two controllers x two observers
@@ -184,7 +186,7 @@ def test_a_worker_reads_no_file_of_the_clients(tmp_path, fmu_dir, monkeypatch):
     here, _ = worker.work(spec, blobs)  # this machine: the client's FMU folder is used as it is
     shutil.rmtree(client)  # the worker of another machine has neither the scenario's folder ...
     remote = dataclasses.replace(spec, fmu_dir=str(tmp_path / "not-on-this-machine"))  # ... nor the FMU folder
-    monkeypatch.setenv(worker.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setenv(storage.CACHE_ENV, str(tmp_path / "cache"))
     res, failures = worker.work(remote, blobs)
     assert failures == {} and res.status == "completed" and res.info["metrics"]["converging"] is not None
     pd.testing.assert_frame_equal(res.table, here.table)
@@ -197,4 +199,4 @@ def test_a_worker_reads_no_file_of_the_clients(tmp_path, fmu_dir, monkeypatch):
         worker.work(other, blobs)
     with pytest.raises(FlexcosimError, match="the FMU's bytes were not sent with the run"):
         worker.work(remote, {})
-    assert sweeps.RunSpec is runspecs.RunSpec
+

@@ -129,7 +129,7 @@ def _tiny_sweep(tmp_path, **sets):
 
 
 def test_a_truncated_or_foreign_csv_is_not_taken_as_finished(tmp_path, fmu_dir):
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
     clean = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
@@ -143,10 +143,11 @@ def test_a_truncated_or_foreign_csv_is_not_taken_as_finished(tmp_path, fmu_dir):
 
 def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, capsys):
     from orchestrator.errors import FlexcosimError
-    from orchestrator.experiments import sweeps
+    from orchestrator.presentation.figures import Figures
+    from orchestrator.studies import sweeps
 
     out = tmp_path / "out"
-    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=THREADS, log=lambda line: None)
+    sweeps.sweep(_tiny_sweep(tmp_path), out, fmu_dir, executor=THREADS, log=lambda line: None, figures=Figures())
     before = sorted(p.name for p in out.iterdir())
     other = _tiny_sweep(tmp_path, delay_steps=1)
     with pytest.raises(FlexcosimError, match=r"holds the runs of sweep 't' made with other settings \(they differ "
@@ -163,7 +164,7 @@ def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, c
 
 
 def test_a_truncated_or_foreign_parquet_is_not_taken_as_finished(tmp_path, fmu_dir):
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
     clean = sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
@@ -182,10 +183,11 @@ def test_a_truncated_or_foreign_parquet_is_not_taken_as_finished(tmp_path, fmu_d
 
 def test_a_rerun_in_the_other_table_format_is_refused_or_replaces(tmp_path, fmu_dir):
     from orchestrator.errors import FlexcosimError
-    from orchestrator.experiments import sweeps
+    from orchestrator.presentation.figures import Figures
+    from orchestrator.studies import sweeps
 
     study, out, log = _tiny_sweep(tmp_path), tmp_path / "out", []
-    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append)
+    sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, figures=Figures())
     manifest = json.loads((out / "sweep.json").read_text())
     assert manifest["format"] == "csv"
     del manifest["format"]  # a folder made before the format was recorded holds CSV
@@ -207,7 +209,7 @@ def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu
     import tempfile
 
     from orchestrator.cosim.instance import remove_dead_unpacked
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
     pid = int(dead.stdout)  # a process that has exited
@@ -243,7 +245,7 @@ def test_a_figure_that_fails_keeps_the_data_and_exits_3(tmp_path, fmu_dir, capsy
 def test_metrics_that_fail_keep_the_data_and_are_named(tmp_path, fmu_dir, capsys, monkeypatch):
     from orchestrator import cli
     from orchestrator.cosim import results
-    from orchestrator.experiments import metrics
+    from orchestrator.cosim import metrics
 
     def broken(*args, **kwargs):
         raise KeyError("plant.q_l1")
@@ -318,7 +320,8 @@ def test_a_stop_signal_comes_before_the_broken_pool_it_caused(tmp_path, fmu_dir)
     """A group's SIGTERM also ends a worker waiting between runs: the sweep must say interrupted, not crash."""
     from orchestrator.cosim.interrupts import Interrupted, StopRequest
     from orchestrator.errors import WorkerLost
-    from orchestrator.experiments import runspecs, sweeps
+    from orchestrator.execution import execute
+    from orchestrator.studies import sweeps
 
     out = tmp_path / "out"
     with pytest.raises(WorkerLost, match=r"run t-001: its worker process died \(BrokenProcessPool: a worker died\); "
@@ -331,14 +334,14 @@ def test_a_stop_signal_comes_before_the_broken_pool_it_caused(tmp_path, fmu_dir)
     broken = _BreakingExecutor(good=())
     specs = sweeps.plan(_tiny_sweep(tmp_path), tmp_path / "other", fmu_dir).pending
     with pytest.raises(Interrupted) as raised:
-        runspecs.execute(specs, broken, stop=stop)
+        execute.execute(specs, broken, stop=stop)
     assert raised.value.signum == signal.SIGTERM
 
 
 def test_a_run_that_finished_beside_a_broken_one_is_written(tmp_path, fmu_dir):
     """Both futures end in one wait; the first submitted is the broken one, the second is still kept."""
     from orchestrator.errors import WorkerLost
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     out = tmp_path / "out"
     with pytest.raises(WorkerLost, match=r"run t-000: its worker process died"):
@@ -350,7 +353,8 @@ def test_a_worker_that_dies_while_the_pool_waits_for_it_ends_the_sweep(tmp_path,
     """A worker killed while it sends its result leaves the pool waiting for the rest of that message: the
     sweep's own watch of its workers must end it (here a run that never ends, and a dead worker)."""
     from orchestrator.errors import WorkerLost
-    from orchestrator.experiments import runspecs, sweeps
+    from orchestrator.execution import execute
+    from orchestrator.studies import sweeps
 
     executor = type("Stuck", (concurrent.futures.Executor,),
                     {"submit": lambda self, fn, *args: concurrent.futures.Future()})()  # futures never done
@@ -359,12 +363,12 @@ def test_a_worker_that_dies_while_the_pool_waits_for_it_ends_the_sweep(tmp_path,
     started = time.monotonic()
     with pytest.raises(WorkerLost, match=r"a worker process died \(process 4242 killed by SIGKILL\) under one of "
                                          r"the runs t-000, t-001; the runs finished before are kept"):
-        runspecs.execute(specs, executor, lost=lambda: next(watched))
+        execute.execute(specs, executor, lost=lambda: next(watched))
     assert time.monotonic() - started < 2
 
 
 def test_the_local_pool_tells_a_dead_worker(tmp_path):
-    from orchestrator.experiments import executors
+    from orchestrator.execution import executors
 
     with executors.open_backend(2, None, None, None) as backend:
         assert backend.executor.submit(os.getpid).result(timeout=60) and backend.lost() is None
@@ -377,7 +381,7 @@ DIES_SENDING = """
 import sys, time
 sys.path.insert(0, {tests!r})
 import helpers
-from orchestrator.experiments import executors
+from orchestrator.execution import executors
 backend = executors.open_backend(2, None, None, None)
 future = backend.executor.submit(helpers.die_sending_a_result)
 deadline = time.monotonic() + 30
@@ -401,7 +405,7 @@ def test_a_worker_killed_while_sending_its_result_does_not_hang_the_pool():
 
 STARTING_WORKERS = """
 import os, signal
-from orchestrator.experiments import executors
+from orchestrator.execution import executors
 signal.signal(signal.SIGINT, lambda signum, frame: None)  # this process lives on; its workers must too
 with executors.open_backend(2, None, None, None) as backend:
     futures = [backend.executor.submit(os.getpid) for _ in range(2)]
@@ -420,7 +424,7 @@ def test_a_ctrl_c_while_the_workers_start_does_not_end_them():
 
 IDLE_WORKER = """
 import os, signal, time
-from orchestrator.experiments import executors
+from orchestrator.execution import executors
 got = []
 signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
 with executors.open_backend(2, None, None, None) as backend:
@@ -442,7 +446,7 @@ def test_a_sigterm_that_finds_a_worker_between_runs_is_passed_on_to_the_sweep():
 
 BROKEN_POOL = """
 import os, signal, time
-from orchestrator.experiments import executors
+from orchestrator.execution import executors
 got, lost = [], []
 signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
 for trial in range(4):  # the forwarded signal came in about 1 of 3 trials
@@ -473,7 +477,7 @@ import ctypes, os, signal, subprocess, sys, time
 ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER: orphans below come here
 got = []
 signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
-worker = ("import sys, time; from orchestrator.experiments import worker; worker.forward_sigterm(); "
+worker = ("import sys, time; from orchestrator.execution import worker; worker.forward_sigterm(); "
           "print('ready', flush=True); time.sleep(30)")
 middle = ("import subprocess, sys; w = subprocess.Popen([sys.executable, '-c', sys.argv[1]], stdout=subprocess.PIPE, "
           "stderr=subprocess.DEVNULL); "
@@ -503,7 +507,7 @@ def test_a_sigterm_to_a_worker_whose_sweep_is_gone_reaches_nobody_else():
 @pytest.mark.parametrize("manifest", ["[1]", "null", "{not json", '{"name": 3}'])
 def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, fmu_dir, manifest):
     from orchestrator.errors import FlexcosimError
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     out, study = tmp_path / "out", _tiny_sweep(tmp_path)
     sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=lambda line: None)

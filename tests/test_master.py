@@ -228,7 +228,7 @@ def test_bad_connections_are_named(cosim, connections, message):
 def test_a_runaway_controller_ends_the_run_naming_the_variable_and_the_time(cosim):
     """Euler observer at 50 ms: x_cm explodes (it reached 7.7e286 and then NaN before this check existed)."""
     from fmus.controller.sat_pbc import Parameters
-    from orchestrator.experiments import metrics
+    from orchestrator.cosim import metrics
 
     raw = scenario(h_c=0.05, stop=40.0, params={"observer_method": "euler"})
     res = cosim(raw)

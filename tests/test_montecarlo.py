@@ -17,8 +17,9 @@ from conftest import scenario
 from helpers import start_cli as start
 from orchestrator import cli
 from orchestrator.cosim.scenario import ScenarioError, load, validate
-from orchestrator.experiments import montecarlo as mc
-from orchestrator.experiments import sampling
+from orchestrator.presentation.figures import Figures
+from orchestrator.studies import montecarlo as mc
+from orchestrator.studies import sampling
 
 ROOT = Path(__file__).resolve().parents[1]
 MC_C1 = ROOT / "scenarios" / "mc_c1.toml"
@@ -118,7 +119,7 @@ def mixed(tmp_path_factory, fmu_dir):
     table = {"sampling": "random", "plant.parameters.b": {"uniform": [0.05, 0.12]},
              "master.state_limit": {"uniform": [0.01, 2.0]}}
     return folder, mc.montecarlo(study(folder, table), folder / "out", fmu_dir, samples=10, seed=2, executor=THREADS,
-                                 log=lambda line: None)
+                                 log=lambda line: None, figures=Figures())
 
 
 def test_rejected_and_diverged_samples_are_counted_apart_with_their_reason(mixed):
@@ -185,7 +186,7 @@ def test_a_rerun_redoes_only_the_missing_samples_and_n_can_grow(tmp_path, fmu_di
 
 
 def test_a_failed_run_is_counted_apart_and_run_again(tmp_path, fmu_dir, monkeypatch):
-    from orchestrator.experiments import metrics
+    from orchestrator.cosim import metrics
 
     def broken(*args, **kwargs):
         raise KeyError("plant.q_l1")

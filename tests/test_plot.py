@@ -151,7 +151,7 @@ def test_a_runs_figure_keeps_every_label_inside_it(tmp_path, monkeypatch, scale,
     import pandas as pd
 
     from orchestrator.cosim.results import Results
-    from orchestrator.experiments import plots
+    from orchestrator.presentation import plots
 
     t = np.linspace(0.0, 20.0, 2001)
     columns = {c: -scale * np.sin(t + k) * (1 + t) for k, c in enumerate(plots.POSITIONS + plots.CONTROL)}

@@ -6,7 +6,9 @@ from types import SimpleNamespace
 import pandas as pd
 import pytest
 
-from orchestrator.experiments import paper, study
+from orchestrator.presentation import report as paper_report
+from orchestrator.studies import paper
+from orchestrator.studies import step_study as study
 
 #: Numbers the prose used to state as text, whatever the runs and the analysis found.
 OLD_PROSE = ("14.8 ms", "44 ms", "0.34 s", "0.61 s", "-0.043/s", "23 s", "8.4 N m s/rad", "(-1, 1)", "20 s",
@@ -67,7 +69,7 @@ def _prose(report):
 
 
 def test_the_prose_states_the_values_it_is_given():
-    prose = " ".join(_prose(paper._report(*_inputs())).split())  # one line: phrases may wrap anywhere
+    prose = " ".join(_prose(paper_report._report(*_inputs())).split())  # one line: phrases may wrap anywhere
     for text in [
         "FMI 3.0 co-simulation, jacobi with delay_steps = 2",
         "q* = (-0.6, 0.35) rad, zero initial state",
@@ -94,7 +96,7 @@ def test_the_prose_states_the_values_it_is_given():
         "the limits are 271 ms (C1) and beyond the scan (3.5 s) (Prop. 3)",
     ]:
         assert text in prose
-    report = paper._report(*_inputs())  # the study grid is a table: not in the prose
+    report = paper_report._report(*_inputs())  # the study grid is a table: not in the prose
     assert "| converges (ρ = 0.99996) |" in report and "| does not (ρ = 1.200) |" in report
     assert "ρ = 1.000" not in report
     for old in OLD_PROSE:
@@ -105,7 +107,7 @@ def test_the_verdict_follows_the_comparison():
     experiments, analyses, compared, bounds, probes, facts = _inputs()
     compared.loc[1, "converging"] = True  # observed converging where the radius is above 1
     compared["agree"] = compared["predicted_stable"] == compared["converging"]
-    report = paper._report(experiments, analyses, compared, study.limits(compared), probes.iloc[:0], facts)
+    report = paper_report._report(experiments, analyses, compared, study.limits(compared), probes.iloc[:0], facts)
     assert "agree on 1 of 2 swept runs,\non every limit: **NO**" in report
     assert "No unstable window lies between grid points." in report
 
@@ -121,13 +123,13 @@ def test_each_observer_state_has_its_own_euler_limit():
 
 
 def test_the_euler_text_names_the_smallest_limit_and_compares_it():
-    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), 0.5).startswith(
+    assert paper_report._euler_text("C1", paper._euler_limits(X_CM_LIMITS), 0.5).startswith(
         "For C1, the smallest of these is x_cm1's, h = 2 / (R_cm1 (alpha_m1 beta_m1 + K_c1)) = 20 ms")
-    text = paper._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.0445)
+    text = paper_report._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.0445)
     assert "x_cl1's, h = 2 / (R_cl1 alpha_l1 beta_l1) = 44.4 ms" in text
     assert text.endswith("max_stable_step of 44.5 ms: they agree to 1 %.")
-    assert "differ by 2.48 %" in paper._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.04337)
-    assert paper._euler_text("C1", paper._euler_limits(X_CM_LIMITS), math.nan).endswith(
+    assert "differ by 2.48 %" in paper_report._euler_text("Prop. 3", paper._euler_limits(X_CL_LIMITS), 0.04337)
+    assert paper_report._euler_text("C1", paper._euler_limits(X_CM_LIMITS), math.nan).endswith(
         "no finite value: nothing to compare.")
 
 
@@ -135,7 +137,7 @@ def test_the_euler_text_names_the_smallest_limit_and_compares_it():
                                           (1.00004, "1.000"), (1.2345, "1.234"), (0.9999999, "0.9999999"),
                                           (1 - 2 ** -53, repr(1 - 2 ** -53))])
 def test_the_radius_is_printed_on_its_side_of_1(radius, text):
-    assert paper._radius(radius) == text
+    assert paper_report._radius(radius) == text
     assert (float(text) < 1) == (radius < 1)
 
 
@@ -154,13 +156,13 @@ def _cases(settled_l1, settled_l2, n=3):
            " link 2 has settled in 2 of the 3 (|final error| up to 0.00033 rad)."),
 ])
 def test_the_settling_sentence_counts_the_cases(l1, l2, sentence):
-    assert paper._settled(_cases(l1, l2), "20 s") == sentence
+    assert paper_report._settled(_cases(l1, l2), "20 s") == sentence
 
 
 def test_the_settling_sentence_with_one_two_or_no_cases():
-    assert paper._settled(_cases(0, 1, n=1), "20 s") == (
+    assert paper_report._settled(_cases(0, 1, n=1), "20 s") == (
         "After 20 s, link 1 has not settled in the one Prop. 2 case (|final error| up to 0.1 rad);"
         " link 2 has settled in the one Prop. 2 case (|final error| up to 0.0001 rad).")
-    assert paper._settled(_cases(0, 2, n=2), None).startswith(
+    assert paper_report._settled(_cases(0, 2, n=2), None).startswith(
         "By the end of each run, link 1 has not settled in either of the 2 Prop. 2 cases")
-    assert paper._settled(_cases(0, 0, n=0), "20 s") == "No Prop. 2 case ran."
+    assert paper_report._settled(_cases(0, 0, n=0), "20 s") == "No Prop. 2 case ran."

@@ -6,7 +6,8 @@ import pytest
 
 from orchestrator.cosim.instance import FmuInstance
 from orchestrator.cosim.resolve import resolve
-from orchestrator.cosim.scenario import ScenarioError, expand, load, parse_assignment, validate
+from orchestrator.cosim.overrides import parse_assignment
+from orchestrator.cosim.scenario import ScenarioError, expand, load, validate
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 BASE = {"name": "t", "stop_time": 1.0, "plant": {"fmu": "FlexJointPlant", "step": 0.001},

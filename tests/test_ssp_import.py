@@ -11,7 +11,7 @@ from fmpy.ssp.ssd import read_ssd
 
 from orchestrator import cli
 from orchestrator.cosim.resolve import resolve
-from orchestrator.cosim.scenario import load
+from orchestrator.interop.sources import load
 from orchestrator.interop import export
 from orchestrator.interop.ssp_import import raw_scenario
 
@@ -310,7 +310,7 @@ def test_a_sweep_of_an_archive_resumes_whatever_the_cache_folder(c1_archive, tmp
     import concurrent.futures
 
     from orchestrator.cosim.scenario import validate
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     def study():
         raw = dict(raw_scenario(c1_archive), sweep={"controller.step": [0.001, 0.002]})

@@ -6,7 +6,7 @@ import pytest
 
 from conftest import scenario
 from orchestrator.cosim.scenario import validate
-from orchestrator.experiments import study
+from orchestrator.studies import step_study as study
 
 
 def test_compare_sets_each_run_beside_its_prediction():

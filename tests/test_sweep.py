@@ -8,7 +8,9 @@ import pytest
 
 from conftest import scenario
 from orchestrator.cosim.scenario import ScenarioError, validate
-from orchestrator.experiments import sweeps
+from orchestrator.execution import execute
+from orchestrator.presentation.figures import Figures, key_unit
+from orchestrator.studies import sweeps
 
 
 def swept(stop=0.2, **sweep):
@@ -26,7 +28,7 @@ def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):
     raw = swept()
     study = validate(raw, "sweep.toml")
     log = []
-    summary = sweeps.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append)
+    summary = sweeps.sweep(study, tmp_path, fmu_dir, jobs=2, log=log.append, figures=Figures())
     assert log[-1] == "t: 4 runs, 0 already finished, 4 to run"
     assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["summary.csv"] + [f"t-00{i}.csv" for i in range(4)]
     assert list(summary["controller.step"]) == [0.001, 0.001, 0.004, 0.004]
@@ -61,7 +63,7 @@ def test_execute_on_threads_gives_the_process_pool_summary(tmp_path, fmu_dir):
     sweeps.claim_folder(study, tmp_path / "threads")
     seen = []
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
-        results = sweeps.execute(planned.pending, pool, progress=seen.append)
+        results = execute.execute(planned.pending, pool, progress=seen.append)
     assert sorted(name for name, _, _ in results) == ["t-000", "t-001"] and seen == results
     threads = sweeps.summarize(study, planned, results)
     pd.testing.assert_frame_equal(threads, processes)
@@ -94,12 +96,12 @@ def test_a_bad_swept_value_fails_in_plan_before_anything_is_written(tmp_path):
 
 def test_the_sweep_figure_names_the_units_of_its_axes():
     from orchestrator.cosim.scenario import load
-    from orchestrator.experiments import metrics
+    from orchestrator.cosim import metrics
 
     scenario = load(Path(__file__).resolve().parents[1] / "scenarios" / "hardware_study.toml")
-    assert sweeps._key_unit(scenario, "controller.step") == "s"
-    assert sweeps._key_unit(scenario, "plant.parameters.F_s1") == "N.m"
-    assert sweeps._key_unit(scenario, "encoder.parameters.noise_std_q_l1") == "rad"
-    assert sweeps._key_unit(scenario, "resolution") == ""  # a bundle axis: labels, no unit
+    assert key_unit(scenario, "controller.step") == "s"
+    assert key_unit(scenario, "plant.parameters.F_s1") == "N.m"
+    assert key_unit(scenario, "encoder.parameters.noise_std_q_l1") == "rad"
+    assert key_unit(scenario, "resolution") == ""  # a bundle axis: labels, no unit
     assert [metrics.unit(m) for m in ("final_error_l2", "chatter_i_m1", "tv_i_m2", "iae_l1", "converging")] == \
         ["rad", "A/s", "A", "rad.s", ""]

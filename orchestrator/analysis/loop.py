@@ -50,7 +50,7 @@ from fmus import signals
 from fmus.plant import flexjoint
 from fmus.sensor import encoder
 
-from ..cosim.scenario import ScenarioError
+from ..errors import ScenarioError
 from ..cosim.system import links
 
 

@@ -32,7 +32,7 @@ from fmus.controller.interface import ObserverOptions
 from fmus.plant import flexjoint
 
 from .. import registry
-from ..cosim.scenario import ScenarioError
+from ..errors import ScenarioError
 from . import linearization, loop
 from .reference import measurements
 from .sampled_loop import controller_map, sampled_loop, split_zoh, zoh  # noqa: F401  (importable from here)

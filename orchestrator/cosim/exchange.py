@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from .instance import unit_of
-from .scenario import ScenarioError
+from ..fmu.description import unit_of
+from ..errors import ScenarioError
 
 
 class _Everything:

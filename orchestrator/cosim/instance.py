@@ -9,18 +9,14 @@ import weakref
 import zipfile
 from pathlib import Path
 
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import calloc, extract, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 from fmpy.fmi1 import FMICallException
 from fmpy.simulation import instantiate_fmu
 
-from ..errors import FlexcosimError
-from .results import pid_alive
-
-
-class FmuError(FlexcosimError):
-    """An FMU file, variable or call failed; the message names which."""
+from ..fmu.description import FmuError, read_description, unit_of
+from ..storage import pid_alive
 
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
@@ -46,34 +42,6 @@ def _fmi2_log(environment, *message):
 
 
 _FMI2_LOGGER = fmi2CallbackLoggerTYPE(_fmi2_log)  # kept for the whole process: fmpy's proxy points at it
-
-
-def read_description(path):
-    """The model description of an FMU file, with a clear error for a bad path or file.
-
-    Parameters
-    ----------
-    path : path-like
-        The ``.fmu`` file.
-
-    Returns
-    -------
-    fmpy.model_description.ModelDescription
-        The parsed ``modelDescription.xml`` (not validated against the schema).
-
-    Raises
-    ------
-    FmuError
-        ``path`` is not a file, or it is not a readable FMU (not a zip archive,
-        no or malformed ``modelDescription.xml``).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FmuError(f"FMU file not found: {path}")
-    try:
-        return read_model_description(str(path), validate=False)
-    except Exception as error:  # fmpy raises bare Exceptions for malformed archives
-        raise FmuError(f"{path} is not a readable FMU: {error}") from None
 
 
 def _check_pythonfmu_files(path, description):
@@ -121,22 +89,6 @@ def _extract(path):
     except Exception as error:  # zipfile.BadZipFile (a bad CRC), zlib.error, OSError, fmpy's bare Exceptions
         shutil.rmtree(folder, ignore_errors=True)
         raise FmuError(f"{path} cannot be unpacked: {error}") from None
-
-
-def unit_of(variable):
-    """The unit an FMU declares for a model variable (its own, or its declared type's), '' if none.
-
-    Parameters
-    ----------
-    variable : fmpy.model_description.ModelVariable
-        A variable of a model description.
-
-    Returns
-    -------
-    str
-        The variable's own unit, else its declared type's unit, else ``''``.
-    """
-    return variable.unit or (variable.declaredType.unit if variable.declaredType else None) or ""
 
 
 def unknown_name(name, known, what):

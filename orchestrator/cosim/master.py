@@ -82,9 +82,10 @@ import pandas as pd
 from fmus import faults
 
 from .exchange import Exchange
-from .instance import FmuError, unit_of
+from ..fmu.description import unit_of
+from .instance import FmuError
 from .results import Results
-from .scenario import ScenarioError
+from ..errors import ScenarioError
 
 
 def _size(n_bytes):

@@ -20,7 +20,7 @@ from fmus.faults import is_number
 from fmus.parameters import ParameterError
 
 from .. import registry
-from .scenario import ScenarioError
+from ..errors import ScenarioError
 
 ROLES = ("plant", "controller")  # the components that experiments read, by name
 

@@ -13,14 +13,13 @@ import hashlib
 import io
 import json
 import math
-import os
-import secrets
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ..errors import FlexcosimError
+from ..storage import atomic_write, file_digest
 
 
 @dataclasses.dataclass
@@ -72,50 +71,6 @@ def ensure_folder(folder):
     return folder
 
 
-def pid_alive(pid):
-    """True if a process ``pid`` exists (on this machine).
-
-    Parameters
-    ----------
-    pid : int
-
-    Returns
-    -------
-    bool
-    """
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # it exists, as another user's
-        return True
-    return True
-
-
-def remove_leftovers(folder):
-    """Remove the ``.part`` files that killed flexcosim processes left in ``folder``.
-
-    A temporary file of :func:`_atomic_write` carries the id of the process
-    that writes it; one whose process is gone can never be completed.
-
-    Parameters
-    ----------
-    folder : path-like
-
-    Returns
-    -------
-    list of pathlib.Path
-        The files removed.
-    """
-    removed = []
-    for part in Path(folder).glob(".*.part"):
-        pid = part.name.rsplit(".", 2)[-2].partition("-")[0]
-        if pid.isdigit() and not pid_alive(int(pid)):
-            part.unlink(missing_ok=True)
-            removed.append(part)
-    return removed
-
-
 #: The formats of a run's table, each the ending of its file: ``<name>.csv``, ``<name>.parquet``.
 TABLE_FORMATS = ("csv", "parquet")
 
@@ -137,22 +92,6 @@ def run_of(path):
     """
     ending = next((e for e in RUN_FILES if path.name.endswith(e)), path.suffix)
     return path.name[: len(path.name) - len(ending)] if ending else path.name
-
-
-def _atomic_write(path, write, mode="w"):
-    """Write ``path`` through ``write(handle)`` into a temporary file beside it, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.part"
-    # created 0666 less the umask, as open() creates the figures (mkstemp would make it 0600)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, mode, newline=None if "b" in mode else "") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def strict_json(value, path="", non_finite=None):
@@ -258,24 +197,6 @@ def _write_csv(table, handle, chunk=4096):
         handle.write("".join(",".join(map(repr, row)) + "\n" for row in values[start:start + chunk].tolist()))
 
 
-def file_digest(path):
-    """The SHA-256 of a file's bytes, as hex.
-
-    Parameters
-    ----------
-    path : path-like
-
-    Returns
-    -------
-    str
-    """
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def write(results, folder, table_format="csv"):
     """Write ``<name>.<table_format>`` (the table), ``<name>.units.json`` (column -> unit) and ``<name>.json``.
 
@@ -319,8 +240,8 @@ def write(results, folder, table_format="csv"):
         results.info.pop(other, None)
     units = results.table.attrs.get("units", {})
     try:
-        _atomic_write(path, write_table, "wb" if table_format == "parquet" else "w")
-        _atomic_write(folder / f"{results.name}.units.json", lambda h: json.dump(units, h, indent=1))
+        atomic_write(path, write_table, "wb" if table_format == "parquet" else "w")
+        atomic_write(folder / f"{results.name}.units.json", lambda h: json.dump(units, h, indent=1))
         write_meta(results, folder)
         for other in TABLE_FORMATS:  # a stale table beside a JSON that no longer describes it
             if other != table_format:
@@ -354,7 +275,7 @@ def write_meta(results, folder):
     meta = strict_json(results.meta(), non_finite=non_finite)
     meta["non_finite"] = non_finite
     try:
-        _atomic_write(path, lambda h: json.dump(meta, h, indent=2, allow_nan=False))
+        atomic_write(path, lambda h: json.dump(meta, h, indent=2, allow_nan=False))
     except OSError as error:
         raise FlexcosimError(f"cannot write results to {folder}: {error.strerror or error}") from None
     return path

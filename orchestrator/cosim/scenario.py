@@ -64,13 +64,11 @@ Schema (every key is checked; unknown keys are errors)::
 Errors are collected, not raised one by one: :class:`ScenarioError` lists
 every problem, each naming the file and the key.
 """
-import copy
 import dataclasses
 import difflib
 import itertools
 import math
 import re
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -79,26 +77,16 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from ..errors import FlexcosimError
+from ..errors import ScenarioError
 from . import schema
+from .overrides import apply, parse_assignment
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 MAX_RESULT_BYTES = 4 * 2**30
 _MAX_STEPS = 2**53  # beyond this a float step index no longer counts exactly
-_TOP = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "master",
-        "connections", "record", "sweep", "montecarlo")
-_BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_./+~-]*$")
-
-
-class ScenarioError(FlexcosimError):
-    """One or more problems in a scenario; ``problems`` lists them."""
-
-    def __init__(self, problems):
-        self.problems = list(problems)
-        super().__init__("\n  ".join(["invalid scenario:"] + self.problems))
-
-    def __reduce__(self):  # so that it survives the trip back from a sweep worker
-        return type(self), (self.problems,)
+#: The keys of a scenario that are not components.
+TOP_KEYS = ("name", "description", "stop_time", "start_time", "output_interval", "fmi_version", "master",
+            "connections", "record", "sweep", "montecarlo")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -269,7 +257,7 @@ def validate(raw, source="<scenario>"):
     if not isinstance(raw, dict):
         raise ScenarioError([f"{source}: must be a table, got {type(raw).__name__}"])
     components, reported = _components(check, raw)
-    raw = check.table(raw, "", _TOP + tuple(name for name, _ in components) + tuple(reported),
+    raw = check.table(raw, "", TOP_KEYS + tuple(name for name, _ in components) + tuple(reported),
                       required=("name", "stop_time"))
     name = check.string(raw, "name", "name", default="scenario")
     if name and not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
@@ -317,12 +305,12 @@ def validate(raw, source="<scenario>"):
 def _components(check, raw):
     """Every top-level table that is not a key of the schema is a component, named by its key."""
     out, reported = [], []
-    named = [k for k, v in raw.items() if k not in _TOP and isinstance(v, dict) and "fmu" in v]
+    named = [k for k, v in raw.items() if k not in TOP_KEYS and isinstance(v, dict) and "fmu" in v]
     for key, value in raw.items():
-        if key in _TOP or not isinstance(value, dict):
+        if key in TOP_KEYS or not isinstance(value, dict):
             continue  # an unknown non-table key is reported as an unknown key
         # a table without fmu whose name is near a schema key or a component is a typo (a --set one too)
-        close = difflib.get_close_matches(key, _TOP + tuple(n for n in named if n != key), n=1, cutoff=0.75)
+        close = difflib.get_close_matches(key, TOP_KEYS + tuple(n for n in named if n != key), n=1, cutoff=0.75)
         if "fmu" not in value and close:
             check.problem(key, f"unknown key (did you mean {close[0]!r}?); a component table needs an fmu key")
             reported.append(key)
@@ -360,133 +348,13 @@ def _check_grid(check, components, start_time, stop_time, output_interval):
                                    f"start_time = {start_time:g} s, got {stop_time:g} s")
 
 
-def parse_assignment(text):
-    """``KEY=VALUE`` of ``--set``: VALUE is TOML, and a bare word is a string.
-
-    Parameters
-    ----------
-    text : str
-        One ``--set`` argument, e.g. ``"controller.step=0.016"`` or
-        ``"controller.parameters.observer_method=rk4"``.
-
-    Returns
-    -------
-    key : str
-        The dotted key, stripped of surrounding whitespace.
-    value : object
-        The TOML value (int, float, bool, str, list, ...), or the bare word
-        itself as a str when VALUE is not valid TOML.
-
-    Raises
-    ------
-    ScenarioError
-        ``text`` has no ``=``, an empty VALUE or a KEY that is not dotted
-        identifiers; or VALUE is neither a TOML value nor a bare word.
-    """
-    key, sep, value = text.partition("=")
-    key, value = key.strip(), value.strip()
-    if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key) or not value:
-        raise ScenarioError([f"--set {text!r}: expected KEY=VALUE with a dotted KEY, e.g. controller.step=0.016"])
-    try:
-        return key, tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
-        if _BARE_WORD.fullmatch(value):
-            return key, value
-        raise ScenarioError([f"--set {text!r}: {value!r} is neither a TOML value nor a bare word"]) from None
-
-
-def apply(raw, key, value, source="<scenario>"):
-    """A copy of ``raw`` with the dotted ``key`` set to ``value`` (tables created as needed).
-
-    Under ``sweep`` and ``montecarlo`` the rest of the key is one key of that table, itself
-    dotted: ``montecarlo.plant.parameters.D_m1`` sets ``"plant.parameters.D_m1"`` of ``[montecarlo]``.
-
-    ``source`` names the scenario (file, sweep run) in the error for a key whose parent is not a table.
-
-    Parameters
-    ----------
-    raw : dict
-        A raw scenario dict; it is deep-copied, not changed.
-    key : str
-        A dotted key, e.g. ``"plant.parameters.i_max1"``.
-    value : object
-        The value to set; it is not validated here (see :func:`validate`).
-    source : str or path-like
-        The scenario's name in the error message.
-
-    Returns
-    -------
-    dict
-        The modified copy of ``raw``.
-
-    Raises
-    ------
-    ScenarioError
-        A part of ``key`` before the last one names a value that is not a table.
-    """
-    raw = copy.deepcopy(raw)
-    node = raw
-    parts = key.split(".")
-    if parts[0] in ("sweep", "montecarlo") and len(parts) > 2:  # their keys are dotted keys themselves
-        parts = [parts[0], ".".join(parts[1:])]
-    for i, part in enumerate(parts[:-1]):
-        child = node.setdefault(part, {})
-        if not isinstance(child, dict):
-            raise ScenarioError([f"{source}: {key}: {'.'.join(parts[:i + 1])} is not a table"])
-        node = child
-    node[parts[-1]] = value
-    return raw
-
-
-def _is_archive(path):
-    """An SSP archive rather than TOML: a ``.ssp`` name, or a zip file's content."""
-    return path.suffix.lower() == ".ssp" or zipfile.is_zipfile(path)
-
-
-def blame_overrides(error, source, overrides):
-    """``error`` again, each problem with a key that a ``--set`` gave naming that ``--set``.
-
-    ``"paper_c1.toml: stop_tim: unknown key"`` becomes ``"paper_c1.toml (--set
-    stop_tim=2): stop_tim: unknown key"``: the key is not in the file.
-
-    Parameters
-    ----------
-    error : ScenarioError
-    source : path-like
-        The scenario file the problems name.
-    overrides : iterable of str
-        The ``KEY=VALUE`` strings of ``--set``.
-
-    Returns
-    -------
-    ScenarioError
-    """
-    given = []
-    for text in overrides:
-        try:
-            given.append((parse_assignment(text)[0], text))
-        except ScenarioError:
-            continue
-    head = f"{source}: "
-
-    def blamed(problem):
-        for key, text in reversed(given):  # the last --set of a key is the one that counts
-            rest = problem[len(head):]
-            if problem.startswith(head) and rest.startswith(key) and rest[len(key):len(key) + 1] in (":", ".", "["):
-                return f"{source} (--set {text}): {rest}"
-        return problem
-
-    return ScenarioError([blamed(problem) for problem in error.problems])
-
-
 def load(path, overrides=()):
-    """Read, override (``--set`` strings) and validate a scenario file or an SSP archive.
+    """Read, override (``--set`` strings) and validate a scenario TOML file.
 
     Parameters
     ----------
     path : path-like
-        The scenario TOML file, or an SSP 1.0 archive
-        (:func:`orchestrator.interop.ssp_import.raw_scenario` reads it).
+        The scenario TOML file (an SSP archive: :func:`orchestrator.interop.sources.load`).
     overrides : iterable of str
         ``KEY=VALUE`` strings as given to ``--set`` (see :func:`parse_assignment`),
         applied in order before validation.
@@ -499,26 +367,44 @@ def load(path, overrides=()):
     Raises
     ------
     ScenarioError
-        The file is missing, unreadable or not valid TOML, an archive holds
-        what flexcosim cannot run; an override is
-        malformed, sets a key below a non-table or sets a key that the
-        ``[sweep]`` sets in every run; or the overridden scenario is invalid
-        (every problem listed).
+        The file is missing, unreadable or not valid TOML, or as :func:`from_raw`.
     """
     path = Path(path)
     try:
-        if _is_archive(path):
-            from ..interop.ssp_import import raw_scenario
-
-            raw = raw_scenario(path)
-        else:
-            raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ScenarioError([f"{path}: no such scenario file"]) from None
     except (OSError, UnicodeDecodeError) as error:
         raise ScenarioError([f"{path}: cannot read: {error}"]) from None
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError([f"{path}: not valid TOML: {error}"]) from None
+    return from_raw(raw, path, overrides)
+
+
+def from_raw(raw, path, overrides=()):
+    """Override (``--set`` strings) and validate the raw scenario that a file parsed to.
+
+    Parameters
+    ----------
+    raw : dict
+        The parsed file.
+    path : path-like
+        The file, which the scenario's ``source`` and every message name.
+    overrides : iterable of str
+        ``KEY=VALUE`` strings as given to ``--set``, applied in order before validation.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        An override is malformed, sets a key below a non-table or sets a key
+        that the ``[sweep]`` or the ``[montecarlo]`` table sets in every run; or
+        the overridden scenario is invalid (every problem listed).
+    """
+    path = Path(path)
     keys = []
     for text in overrides:
         key, value = parse_assignment(text)

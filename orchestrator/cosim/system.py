@@ -11,8 +11,9 @@ import re
 
 from ..fmu.build import build_all
 from . import graph
-from .instance import FmuError, FmuInstance, remove_dead_unpacked, unit_of
-from .scenario import ScenarioError
+from ..fmu.description import unit_of
+from .instance import FmuError, FmuInstance, remove_dead_unpacked
+from ..errors import ScenarioError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -293,7 +294,7 @@ def open_system(resolved, fmu_dir="build/fmus", paths=None):
         Where flexcosim's own models are (built there if missing or stale).
     paths : dict, optional
         Component name -> the ``.fmu`` file to load, instead of :func:`fmu_files` (a sweep
-        worker's own copies, :mod:`orchestrator.experiments.worker`); ``fmu_dir`` is then unused.
+        worker's own copies, :mod:`orchestrator.execution.worker`); ``fmu_dir`` is then unused.
 
     Returns
     -------

@@ -29,7 +29,7 @@ import uuid
 import zipfile
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 from ..errors import FlexcosimError
 from ..registry import MODELS
 from . import binary

@@ -1,5 +1,5 @@
 """What each FMU declares: its variables with causality, unit, start value and description."""
-from ..cosim.instance import read_description, unit_of
+from .description import read_description, unit_of
 
 COLUMNS = ("name", "causality", "unit", "start", "description")
 

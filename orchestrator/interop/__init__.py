@@ -1,0 +1,1 @@
+"""Other FMI tools: SSP and OSP export and import, runs in libcosim, FMI cross-check bundles."""

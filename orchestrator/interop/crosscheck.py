@@ -25,8 +25,9 @@ from fmus.sensor import encoder
 from fmus.signals import TRUE_SUFFIX, names
 
 from .. import registry
-from ..cosim.results import _atomic_write, ensure_folder
+from ..cosim.results import ensure_folder
 from ..fmu.build import build_all
+from ..storage import atomic_write
 
 OPTIONS = dict(StartTime=0.0, StopTime=10.0, StepSize=0.01, RelTol=1e-6)
 
@@ -189,9 +190,9 @@ def write(out, fmu_dir="build/fmus", options=OPTIONS):
         folder = ensure_folder(out / model)
         shutil.copy2(path, folder / f"{model}.fmu")
         inputs, ref = reference(model, options)
-        _atomic_write(folder / f"{model}_in.csv", lambda h: inputs.to_csv(h, index=False))
-        _atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False))
-        _atomic_write(folder / f"{model}_ref.opt",
+        atomic_write(folder / f"{model}_in.csv", lambda h: inputs.to_csv(h, index=False))
+        atomic_write(folder / f"{model}_ref.csv", lambda h: ref.to_csv(h, index=False))
+        atomic_write(folder / f"{model}_ref.opt",
                       lambda h: h.write("".join(f"{k},{v!r}\n" for k, v in options.items())))
         method, note = _METHODS[registry.model(model).kind]
         (folder / "README.md").write_text(_README.format(model=model, step=options["StepSize"],

@@ -23,9 +23,10 @@ import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, register_namespace, tostring
 
-from ..cosim.results import _atomic_write, ensure_folder
+from ..cosim.results import ensure_folder
 from ..cosim.system import open_system
 from ..errors import FlexcosimError
+from ..storage import atomic_write
 
 OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -303,7 +304,7 @@ def ssp(resolved, out, fmu_dir="build/fmus"):
                 z.write(path, f"resources/{path.name}")
 
     try:
-        _atomic_write(out, write, mode="wb")
+        atomic_write(out, write, mode="wb")
     except OSError as error:
         raise FlexcosimError(f"cannot write {out}: {error.strerror or error}") from None
     return out

@@ -34,7 +34,9 @@ import zlib
 from urllib.parse import unquote, urlsplit
 from xml.etree import ElementTree
 
-from ..cosim.scenario import _TOP, ScenarioError
+from ..cosim.scenario import TOP_KEYS
+from ..errors import ScenarioError
+from ..storage import cache_dir, store_once
 from .export import FLEXCOSIM_NS, OSP_SSP_NS, SSC_NS, SSD_NS, SSV_NS
 
 SSD = "SystemStructure.ssd"
@@ -204,7 +206,7 @@ def _component(reader, element, base_step):
     if kind != FMU_TYPE or implementation not in ("any", "CoSimulation"):
         reader.problem(where, f"flexcosim runs FMUs for co-simulation ({FMU_TYPE}), got type {kind!r}, "
                               f"implementation {implementation!r}")
-    if name in _TOP:  # a scenario key: the component's table would replace its value
+    if name in TOP_KEYS:  # a scenario key: the component's table would replace its value
         reader.problem(where, f"{name!r} is a key of a scenario, so flexcosim cannot name a component so")
     member = reader.member(element.get("source", ""), where)
     step = _number(reader, _osp(element, "StepSizeHint"), "value", f"{where}: osp:StepSizeHint")
@@ -236,9 +238,6 @@ def _connections(reader, system, connectors):
 
 def _extract(reader, member):
     """The path of an FMU of the archive, stored once in the cache folder under its SHA-256 and its name."""
-    # the folder where sweeps keep the foreign FMUs they ship
-    from ..experiments.worker import cache_dir, store_once
-
     try:
         data = reader.zip.read(member)
         path = store_once(cache_dir() / "ssp" / hashlib.sha256(data).hexdigest() / posixpath.basename(member), data)
@@ -303,34 +302,6 @@ def _read(reader):
     for name, member in members.items():
         raw[name]["fmu"] = _extract(reader, member)
     return raw
-
-
-def portable(raw):
-    """``raw`` with each FMU extracted from an archive named by its place in the cache, not by the cache's path.
-
-    The cache folder depends on the user and ``$FLEXCOSIM_CACHE``; its
-    ``ssp/<sha256>/<name>.fmu`` names the FMU's bytes. What identifies a run
-    or a sweep (:func:`orchestrator.experiments.runs.spec_hash`, ``sweep.json``)
-    takes this form, so a sweep of an archive resumes wherever it is extracted.
-
-    Parameters
-    ----------
-    raw : dict
-        A raw scenario.
-
-    Returns
-    -------
-    dict
-        ``raw`` itself if no component's ``fmu`` lies in the cache's ``ssp`` folder, else a copy.
-    """
-    from ..experiments.worker import cache_dir
-
-    root, out = f"{cache_dir() / 'ssp'}/", None
-    for key, value in raw.items():
-        if isinstance(value, dict) and isinstance(value.get("fmu"), str) and value["fmu"].startswith(root):
-            out = out or dict(raw)
-            out[key] = dict(value, fmu=f"$FLEXCOSIM_CACHE/ssp/{value['fmu'][len(root):]}")
-    return raw if out is None else out
 
 
 def raw_scenario(path):

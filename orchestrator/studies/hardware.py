@@ -1,10 +1,12 @@
 """The paper's hardware in ``flexcosim paper``: the hw_* experiments, the hardware study, the claims table."""
+import dataclasses
 from pathlib import Path
 
+from ..cosim import runs
 from ..cosim.resolve import resolve
 from ..cosim.scenario import expand, load
 from ..errors import FlexcosimError
-from . import claims, plots, runs, sweeps
+from . import claims, sweeps
 
 EXPERIMENTS = ("hw_c1", "hw_c2", "hw_c3", "hw_int", "hw_pi")
 STUDY = "hardware_study"
@@ -44,8 +46,27 @@ def check(scenarios_dir):
     return experiments, study
 
 
-def run(experiments, study, nominal, out, fmu_dir, jobs, log):
-    """Run the hardware experiments and study; the report's section on the paper's claims.
+@dataclasses.dataclass(frozen=True)
+class Hardware:
+    """What the hardware part of ``flexcosim paper`` found.
+
+    Attributes
+    ----------
+    claims : list of dict
+        The paper's claims tested (:func:`orchestrator.studies.claims.claims`).
+    c1 : Resolved
+        The hardware C1 experiment (its friction and encoders are the report's set-up).
+    runs_in_study : int
+        The number of runs of the hardware study.
+    """
+
+    claims: list
+    c1: object
+    runs_in_study: int
+
+
+def run(experiments, study, nominal, out, fmu_dir, jobs, log, figures=None):
+    """Run the hardware experiments and study, and test the paper's claims.
 
     Parameters
     ----------
@@ -60,47 +81,20 @@ def run(experiments, study, nominal, out, fmu_dir, jobs, log):
     jobs : int
         Worker processes of the study.
     log : callable
+    figures : Figures, optional
+        Draws each run's figures, the study's and ``out / hardware_study / FIGURE``; None draws none.
 
     Returns
     -------
-    str
-        The markdown section: the claims table, the hardware runs and the study's figure.
+    Hardware
     """
     results = dict(nominal)
     for name, resolved in experiments.items():
-        res, _ = runs.run(resolved, out, fmu_dir)
+        res, _ = runs.run(resolved, out, fmu_dir, figures)
         log(f"{name}: {res.status}, {res.wall_time:.1f} s")
         results[name] = res
-    summary = sweeps.sweep(study, out / STUDY, fmu_dir, jobs, log, replace=True)
-    plots.hardware_study(summary, out / STUDY / FIGURE)
-    q_ref = experiments["hw_c1"].set_point
-    table = claims.claims(results, q_ref)
-    return _section(table, experiments["hw_c1"], len(summary))
-
-
-def _section(table, c1, runs_in_study):
-    plant = c1.plant_parameters
-    encoder = c1.component("encoder").values
-    counts = sorted({int(encoder.get(f"counts_{c}", 4096)) for c in ("q_l1", "q_l2", "q_m1", "q_m2")})
-    return f"""## The paper's claims
-
-The hardware model adds what the paper names as the cause of its steady-state error: motor friction
-with exact stick, static F_s = {plant.F_s1:g}, {plant.F_s2:g} N m and Coulomb F_c = {plant.F_c1:g},
-{plant.F_c2:g} N m (with k_tau = {plant.k_tau1:g} N m/A, the 0.12 A below which "the actuators are not able
-to provoke any displacement"), and encoders of {", ".join(map(str, counts))} counts/rev between plant
-and controller (`hw_c1` ... `hw_pi`; the PI-PBC estimates its velocities by backward difference of the
-encoder's angles). Every verdict and number below is computed from the runs.
-
-{claims.markdown(table)}
-
-A steady error is one of at least {claims.ERROR_TOL:g} rad that moved less than {claims.SETTLED:g} of itself
-over the last {claims.DRIFT_WINDOW:g} s; oscillation is the links' travel beyond their net motion; chatter is
-the total variation of i_m1 + i_m2 per second over the last 5 s.
-
-### The hardware study
-
-{runs_in_study} runs: encoder resolution x controller step x controller, friction on
-(`hardware_study/summary.csv`).
-
-![chatter and final error against the step](hardware_study/{FIGURE})
-"""
+    summary = sweeps.sweep(study, out / STUDY, fmu_dir, jobs, log, replace=True, figures=figures)
+    if figures is not None:
+        figures.hardware_study(summary, out / STUDY / FIGURE)
+    c1 = experiments["hw_c1"]
+    return Hardware(claims.claims(results, c1.set_point), c1, len(summary))

@@ -20,7 +20,7 @@ def compare(study, summary):
         The swept scenario (its ``[sweep]`` expanded by
         :func:`orchestrator.cosim.scenario.expand`).
     summary : pandas.DataFrame
-        The sweep's summary (:func:`orchestrator.experiments.sweeps.sweep`):
+        The sweep's summary (:func:`orchestrator.studies.sweeps.sweep`):
         one row per ``run`` with ``converging``, ``activity_ratio``,
         ``final_error_l1`` and ``final_error_l2``.
 

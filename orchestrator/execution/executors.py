@@ -1,7 +1,7 @@
 """Where a sweep's runs execute: local worker processes, a caller's executor, or a Dask cluster.
 
 Every choice is a :class:`Backend`: a :class:`concurrent.futures.Executor`
-(what :func:`orchestrator.experiments.sweeps.execute` submits to), how to
+(what :func:`orchestrator.execution.execute.execute` submits to), how to
 send a large value to every worker once (``share``: a foreign FMU's bytes),
 how to stop at once (``abort``) and how to let go (``close``).
 
@@ -18,7 +18,7 @@ how to stop at once (``abort``) and how to let go (``close``).
 - ``scheduler=ADDRESS``: a running Dask cluster. Connecting, and finding at
   least one worker, must succeed within ``timeout`` seconds; then every
   worker's flexcosim must build the planned models with the planned digests
-  (:func:`orchestrator.experiments.worker.probe`). ``abort`` cancels the
+  (:func:`orchestrator.execution.worker.probe`). ``abort`` cancels the
   futures; a run already on a remote worker ends there and its result is dropped.
 
 Nothing assumes a shared filesystem: workers get plain values, and return data.

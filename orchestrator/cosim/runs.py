@@ -1,14 +1,20 @@
-"""One scenario run end to end (table, metrics, plots) and the key that identifies it (sweeps: sweeps.py)."""
+"""One scenario run end to end (table, metrics, figures) and the key that identifies it.
+
+:func:`simulate` runs the co-simulation and writes nothing; :func:`measure`
+adds its metrics; :func:`save` writes a run simulated elsewhere (a sweep's
+worker); :func:`run` does all of it for one run, figures included, as
+``flexcosim run`` does. The figures are drawn by the layer above
+(:class:`orchestrator.presentation.figures.Figures`), passed in as ``figures``.
+"""
 import hashlib
 import json
 from pathlib import Path
 
-from . import metrics, plots
-from ..cosim import interrupts, master, provenance, results
-from ..errors import FlexcosimError, PostprocessError
+from . import interrupts, master, metrics, provenance, results
+from ..errors import PostprocessError
 from ..fmu.build import built_digest, source_digest
-from ..interop.ssp_import import portable
-from ..cosim.system import declared_set_point, open_system
+from ..storage import file_digest, portable, remove_leftovers
+from .system import declared_set_point, open_system
 
 
 def fmu_digests(scenario, fmu_dir):
@@ -41,7 +47,7 @@ def _digest(scenario, role, fmu_dir):
     fmu = scenario.component(role).fmu
     if fmu.endswith(".fmu"):  # foreign: flexcosim does not build it; its bytes name it
         path = scenario.fmu_path(role, fmu_dir)
-        return built_digest(path) or (results.file_digest(path) if path.is_file() else "")
+        return built_digest(path) or (file_digest(path) if path.is_file() else "")
     return source_digest(fmu, scenario.fmi_version)
 
 
@@ -92,27 +98,6 @@ def measure(res, resolved):
         res.info["metrics"] = {}
         return {"metrics": f"{type(error).__name__}: {error}"}
     return {}
-
-
-def _figures(res, resolved, out_dir, figure_format="png"):
-    """The run's figures; what failed, by name (a figure of columns not recorded is left out, said in the JSON)."""
-    q_ref, failures, fmt = res.info["q_ref"], {}, figure_format
-    drawings = {f"{res.name}_positions.{fmt}": (plots.POSITIONS, lambda path: plots.positions(res, path, q_ref)),
-                f"{res.name}_control.{fmt}": (plots.CONTROL,
-                                              lambda path: plots.control(res, path, resolved.saturation_bounds))}
-    left_out = {}
-    for file_name, (columns, draw) in drawings.items():
-        missing = [c for c in columns if c not in res.table]
-        if missing:  # the scenario records other variables (``record``): said in the JSON, not an error
-            left_out[file_name] = f"not recorded: {', '.join(missing)}"
-            continue
-        try:
-            draw(out_dir / file_name)
-        except Exception as error:  # noqa: BLE001 - as above
-            failures[file_name] = f"{type(error).__name__}: {error}"
-    if left_out:
-        res.info["figures_left_out"] = left_out
-    return failures
 
 
 def _failed(name, out_dir, failures):
@@ -190,7 +175,7 @@ def save(res, out_dir, key, failures=None, table=True, table_format="csv"):
         raise _failed(res.name, out_dir, failures)
 
 
-def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="png", table_format="csv"):
+def run(resolved, out_dir, fmu_dir="build/fmus", figures=None, table_format="csv"):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
     The table and the JSON are written as soon as the simulation ends, so that a
@@ -207,10 +192,9 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
         Folder for the table, ``<name>.units.json``, ``<name>.json`` and the figures (created if missing).
     fmu_dir : path-like
         Where flexcosim's own FMUs are built.
-    figures : bool
-        Write ``<name>_positions.<fmt>`` and ``<name>_control.<fmt>``.
-    figure_format : {"png", "svg", "pdf"}
-        The figures' format ``<fmt>``.
+    figures : Figures, optional
+        Draws the run's figures into ``out_dir`` (:meth:`orchestrator.presentation.figures.Figures.run`);
+        None draws none.
     table_format : {"csv", "parquet"}
         The table's format: ``<name>.csv`` or ``<name>.parquet`` (:func:`orchestrator.cosim.results.write`).
 
@@ -228,13 +212,11 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
     Interrupted
         A stop signal arrived during the simulation; nothing was written.
     """
-    if figure_format not in plots.FORMATS:
-        raise FlexcosimError(f"figure format {figure_format!r}: expected one of {', '.join(plots.FORMATS)}")
     results.check_format(table_format)
     scenario = resolved.scenario
     created = not Path(out_dir).exists()
     out_dir = results.ensure_folder(out_dir)  # an unwritable folder fails here, before the simulation
-    results.remove_leftovers(out_dir)
+    remove_leftovers(out_dir)
     # the whole run, post-processing included, completes or stops between samples: no half-written set
     with interrupts.deferred() as stop:
         try:
@@ -246,8 +228,8 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=True, figure_format="pn
         res.info["spec_hash"] = spec_hash(scenario, fmu_dir)
         results.write(res, out_dir, table_format)  # the data first
         failures = measure(res, resolved)
-        if figures:
-            failures.update(_figures(res, resolved, out_dir, figure_format))
+        if figures is not None:
+            failures.update(figures.run(res, resolved, out_dir))
         res.info["postprocess_failures"] = sorted(failures)
         results.write_meta(res, out_dir)
     if failures:

@@ -1,12 +1,12 @@
 """Monte Carlo studies: a scenario's ``[montecarlo]`` distributions sampled, each sample one run of a sweep.
 
-Sample ``i`` (:mod:`orchestrator.experiments.sampling`) sets the sampled keys
+Sample ``i`` (:mod:`orchestrator.studies.sampling`) sets the sampled keys
 of the scenario, and is named ``<name>-<iiiii>`` (five digits or more, the
 same whatever N). It is then resolved like any scenario: one that breaks a
 model's condition (a1*a2 <= b^2, a damping <= 0, ...) is **rejected**, not
 run, with the resolution's message as its reason. The others run as
-:class:`~orchestrator.experiments.runspecs.RunSpec` s through the sweep
-machinery (any backend of :mod:`orchestrator.experiments.executors`); each
+:class:`~orchestrator.execution.runspecs.RunSpec` s through the sweep
+machinery (any backend of :mod:`orchestrator.execution.executors`); each
 ends **completed**, **diverged** or **failed** (an FMU or metric error: said,
 and run again by the next rerun).
 
@@ -15,7 +15,7 @@ Files in the output folder:
 - ``<run>.json`` per simulated sample: its status, metrics and key (with
   ``tables``, also ``<run>.csv``, or ``<run>.parquet`` with ``table_format="parquet"``).
   A rerun redoes exactly the samples whose files do not carry their key
-  (:class:`~orchestrator.experiments.runspecs.Planner`), and rejected samples
+  (:class:`~orchestrator.execution.runspecs.Planner`), and rejected samples
   are found again by resolution.
 - ``montecarlo.csv``: a row per sample: ``sample``, ``run``, the sampled
   values, ``outcome``, ``status``, the metrics (empty for a rejected sample).
@@ -39,15 +39,18 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import sampling
-from .montecarlo_stats import OUTCOMES, figures, statistics
-from .runspecs import Planner, backend_for, prepare, run_all
-from .sweeps import claim_folder
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write, check_format, strict_json
-from ..cosim.scenario import ScenarioError, apply, validate
-from ..errors import FlexcosimError, PostprocessError
+from ..cosim.results import check_format, strict_json
+from ..cosim.overrides import apply
+from ..cosim.scenario import validate
+from ..errors import FlexcosimError, PostprocessError, ScenarioError
+from ..execution.execute import backend_for, prepare, run_all
+from ..execution.runspecs import Planner
+from ..storage import atomic_write
+from . import sampling
+from .folders import claim_folder
+from .statistics import OUTCOMES, statistics
 
 TABLE, STATISTICS = "montecarlo.csv", "montecarlo.json"
 _CHUNK = 1024  # samples drawn at once
@@ -248,7 +251,8 @@ class Study:
 
 
 def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, jobs=None, cluster=None,
-               scheduler=None, executor=None, replace=False, tables=False, log=print, table_format="csv"):
+               scheduler=None, executor=None, replace=False, tables=False, log=print, table_format="csv",
+               figures=None):
     """Run a Monte Carlo study: sample, run what is not finished, write the table, statistics and figures.
 
     Parameters
@@ -262,7 +266,7 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
     samples, seed : int, optional
         N and the seed; default those of the table.
     jobs, cluster, scheduler, executor
-        Where the runs execute (:func:`orchestrator.experiments.executors.open_backend`).
+        Where the runs execute (:func:`orchestrator.execution.executors.open_backend`).
     replace : bool
         Replace another study's or sweep's files in ``out_dir`` instead of refusing.
     tables : bool
@@ -271,6 +275,8 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
         Told how many samples there are, finished, rejected and to run.
     table_format : {"csv", "parquet"}
         The format of the tables kept (``"parquet"`` needs ``tables``); ``montecarlo.csv`` is CSV whatever it is.
+    figures : Figures, optional
+        Draws the study's figures (:func:`summarize`); None draws none.
 
     Returns
     -------
@@ -310,7 +316,7 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
             f"{len(table.keys)} keys), {len(planned.samples) - len(pending) - rejected} already finished, "
             f"{rejected} rejected, {len(pending)} to run")
         done = run_all((planned.spec(s) for s in pending), backend, scenario.name, stop, len(pending), tolerate=True)
-    return summarize(planned, done)
+    return summarize(planned, done, figures)
 
 
 def _outcome(status):
@@ -319,7 +325,7 @@ def _outcome(status):
     return next((o for o in ("diverged", "failed", "rejected") if status.startswith(o)), "failed")
 
 
-def summarize(planned, results):
+def summarize(planned, results, figures=None):
     """Write ``montecarlo.csv``, ``montecarlo.json`` and the figures of a study (atomically).
 
     Parameters
@@ -327,6 +333,9 @@ def summarize(planned, results):
     planned : MonteCarloPlan
     results : iterable of tuple
         ``(name, status, metrics)`` of the runs since the plan.
+    figures : Figures, optional
+        Draws the histograms and scatter plots
+        (:meth:`orchestrator.presentation.figures.Figures.montecarlo`); None draws none.
 
     Returns
     -------
@@ -349,12 +358,12 @@ def summarize(planned, results):
         rows.append(dict(sample=s.index, run=s.name, **s.values, outcome=_outcome(status), status=status, **m))
     table = pd.DataFrame(rows)
     out_dir = Path(planned.planner.out_dir)
-    _atomic_write(out_dir / TABLE, lambda h: table.to_csv(h, index=False))
+    atomic_write(out_dir / TABLE, lambda h: table.to_csv(h, index=False))
     stats = statistics(table, planned.scenario.montecarlo, planned.seed)
-    failed = figures(planned.scenario, table, out_dir)
+    failed = figures.montecarlo(planned.scenario, table, out_dir) if figures is not None else {}
     if failed:
         stats["figures_failed"] = failed
-    _atomic_write(out_dir / STATISTICS, lambda h: json.dump(strict_json(stats), h, indent=2, allow_nan=False))
+    atomic_write(out_dir / STATISTICS, lambda h: json.dump(strict_json(stats), h, indent=2, allow_nan=False))
     if failed:
         raise PostprocessError("\n  ".join([f"{planned.scenario.name}: the table and statistics are written to "
                                             f"{out_dir}, but these figures failed:"]

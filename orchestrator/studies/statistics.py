@@ -1,4 +1,4 @@
-"""The statistics and figures of a Monte Carlo study's table (:mod:`orchestrator.experiments.montecarlo`).
+"""The statistics of a Monte Carlo study's table (:mod:`orchestrator.studies.montecarlo`).
 
 Every statistic is taken over finite values only, so none is NaN: a metric
 whose completed runs gave no finite value has ``n = 0`` and null quantiles,
@@ -7,13 +7,8 @@ and its non-finite values are counted (``not_finite``), not used.
 import numpy as np
 import pandas as pd
 
-from . import plots
-
 OUTCOMES = ("completed", "diverged", "failed", "rejected")
 QUANTILES = {"q05": 0.05, "q50": 0.5, "q95": 0.95}
-#: The metrics drawn in the figures.
-SHOWN = ("final_error_l1", "final_error_l2", "iae_l1", "iae_l2", "tv_i_m1", "tv_i_m2", "h_zeta_max_increase",
-         "activity_ratio")
 _NOT_STATISTICS = ("converging", "diverged", "diverged_at")
 
 
@@ -64,37 +59,3 @@ def statistics(table, montecarlo_table, seed):
                 converging=dict(probability=converging / len(ran) if len(ran) else None, converging=converging,
                                 of=len(ran)),
                 rejected_by_key=by_key, metrics=found)
-
-
-def figures(scenario, table, out_dir):
-    """The histograms and the scatter plots of a study, written atomically.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The study's scenario (its name names the files, its ``[montecarlo]`` keys the columns).
-    table : pandas.DataFrame
-        As ``montecarlo.csv``.
-    out_dir : pathlib.Path
-        The study's folder.
-
-    Returns
-    -------
-    dict
-        File name -> ``"<error type>: <message>"`` of each figure that failed (empty if none).
-    """
-    completed = table[table["outcome"] == "completed"]
-    ran = table[table["outcome"].isin(("completed", "diverged"))]
-    shown = [m for m in SHOWN if m in table]
-    failed = {}
-    if not shown or ran.empty:
-        return failed
-    drawings = {f"{scenario.name}_histograms.png": lambda path: plots.histograms(completed, shown, path),
-                f"{scenario.name}_scatter.png": lambda path: plots.scatter_grid(ran, scenario.montecarlo.keys,
-                                                                                shown, path)}
-    for file_name, draw in drawings.items():
-        try:
-            draw(out_dir / file_name)
-        except Exception as error:  # noqa: BLE001 - reported by name, the table and statistics kept
-            failed[file_name] = f"{type(error).__name__}: {error}"
-    return failed

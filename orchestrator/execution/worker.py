@@ -1,11 +1,11 @@
 """What a sweep's worker does, on this machine or another: make the run's FMUs local, simulate, return data.
 
 A worker (a local process, a thread, a Dask worker anywhere) gets a
-:class:`~orchestrator.experiments.sweeps.RunSpec` and the bytes of the foreign
+:class:`~orchestrator.execution.runspecs.RunSpec` and the bytes of the foreign
 FMUs the run names, and reads no file of the client's. It writes no result
 either: it returns the run's :class:`~orchestrator.cosim.results.Results`
 (the table, or None where only the metrics are kept) with its metrics, and the
-client writes the files (:func:`orchestrator.experiments.runs.save`).
+client writes the files (:func:`orchestrator.cosim.runs.save`).
 
 Where the FMUs come from:
 
@@ -18,43 +18,23 @@ Where the FMUs come from:
 - a foreign ``.fmu`` named by the scenario: its bytes travel with the task and
   are stored in the cache under their SHA-256.
 
-The cache folder is ``$FLEXCOSIM_CACHE``, else ``<tmp>/flexcosim-cache-<user>``.
+The cache folder is :func:`orchestrator.storage.cache_dir`: ``$FLEXCOSIM_CACHE``, else
+``<tmp>/flexcosim-cache-<user>``.
 """
 import contextlib
-import getpass
 import hashlib
 import os
 import signal
 import socket
-import tempfile
 from pathlib import Path
 
-from . import runs
-from ..cosim import interrupts
+from ..cosim import interrupts, runs
 from ..cosim.resolve import resolve
-from ..cosim.results import _atomic_write
 from ..cosim.scenario import validate
 from ..errors import FlexcosimError
 from ..fmu.build import build_all, built_digest, source_digest
+from ..storage import cache_dir, store_once
 
-CACHE_ENV = "FLEXCOSIM_CACHE"
-
-
-def cache_dir():
-    """The worker's own folder for FMUs it builds or receives.
-
-    Returns
-    -------
-    pathlib.Path
-        ``$FLEXCOSIM_CACHE`` if set, else ``<tempdir>/flexcosim-cache-<user>`` (not created here).
-    """
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV])
-    try:
-        user = getpass.getuser()
-    except (KeyError, OSError):  # no name for this uid (a container)
-        user = str(getattr(os, "getuid", lambda: "user")())
-    return Path(tempfile.gettempdir()) / f"flexcosim-cache-{user}"
 
 
 def fmu_bytes(path, sha256):
@@ -122,25 +102,6 @@ def _shipped(data, sha256):
     if hashlib.sha256(data).hexdigest() != sha256:
         raise FlexcosimError(f"worker {socket.gethostname()}: an FMU arrived damaged (its SHA-256 differs)")
     return store_once(cache_dir() / "shipped" / f"{sha256}.fmu", data)
-
-
-def store_once(path, data):
-    """``path`` in the cache, holding ``data``: written unless there (atomically, so a file of that name is whole).
-
-    Parameters
-    ----------
-    path : pathlib.Path
-        A name that the bytes determine (their SHA-256 is part of it).
-    data : bytes
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-    """
-    if not path.is_file():
-        _atomic_write(path, lambda handle: handle.write(data), mode="wb")
-    return path
 
 
 def local_fmus(scenario, spec, blobs):
@@ -215,12 +176,12 @@ def work(spec, blobs=None):
     results : Results
         The run with ``info["metrics"]``; its ``table`` is None unless ``spec.table``.
     failures : dict
-        What failed after the simulation, by name (:func:`orchestrator.experiments.runs.measure`).
+        What failed after the simulation, by name (:func:`orchestrator.cosim.runs.measure`).
 
     Raises
     ------
     FlexcosimError
-        A scenario or FMU problem (as :func:`local_fmus` and :func:`orchestrator.experiments.runs.simulate`).
+        A scenario or FMU problem (as :func:`local_fmus` and :func:`orchestrator.cosim.runs.simulate`).
     Interrupted
         A stop signal reached this worker process during the simulation.
     """

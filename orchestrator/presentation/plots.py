@@ -50,7 +50,7 @@ def save(fig, path, figure_format=None, margins=None):
     """
     from pathlib import Path
 
-    from ..cosim.results import _atomic_write
+    from ..storage import atomic_write
 
     figure_format = figure_format or Path(path).suffix.lstrip(".").lower() or "png"
     if figure_format not in FORMATS:
@@ -61,8 +61,8 @@ def save(fig, path, figure_format=None, margins=None):
             fig.subplots_adjust(**margins)
         else:
             fig.tight_layout()
-        _atomic_write(path, lambda handle: fig.savefig(handle, dpi=DPI, format=figure_format, metadata=metadata),
-                      mode="wb")
+        atomic_write(path, lambda handle: fig.savefig(handle, dpi=DPI, format=figure_format, metadata=metadata),
+                     mode="wb")
     finally:
         plt.close(fig)
     return path

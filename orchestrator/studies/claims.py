@@ -13,14 +13,14 @@ steady error        |e_i(T)| >= ERROR_TOL and drift_i <= SETTLED * |e_i(T)|: an 
                     error that the run has settled on, not a transient still moving
 oscillation         sum over the links of TV(q_l_i) - |q_l_i(T) - q_l_i(0)|: the     rad
                     travel beyond the net motion
-chatter             chatter_i_m1 + chatter_i_m2 (see :mod:`.metrics`)               A/s
+chatter             chatter_i_m1 + chatter_i_m2 (see orchestrator.cosim.metrics)    A/s
 ==================  ==============================================================  =====
 """
 import math
 
 import numpy as np
 
-from .metrics import LINKS
+from ..cosim.metrics import LINKS
 
 ERROR_TOL = 0.01  # [rad] an error below this counts as none (0.57 degrees)
 DRIFT_WINDOW = 5.0  # [s]
@@ -172,24 +172,3 @@ def claims(runs, q_ref):
     """
     return [_steady_claim(runs, q_ref), _trade_off_claim(runs, q_ref), _prop3_claim(runs, q_ref),
             _encoder_claim(runs)]
-
-
-def markdown(rows):
-    """The claims table as markdown, with the explanations below it.
-
-    Parameters
-    ----------
-    rows : list of dict
-        From :func:`claims`.
-
-    Returns
-    -------
-    str
-    """
-    lines = ["| claim | the paper | nominal model | with friction and encoders |", "|---|---|---|---|"]
-    for row in rows:
-        cells = [row["claim"], f"\"{row['quote']}\""] + [f"**{v}**: {text}" for v, text in (row["nominal"],
-                                                                                          row["hardware"])]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")  # |e| must not end a cell
-    notes = [f"- *{row['claim']}*: {row['why']}" for row in rows if row["why"]]
-    return "\n".join(lines + [""] + notes)

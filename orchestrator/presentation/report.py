@@ -1,36 +1,41 @@
-"""``flexcosim paper``: the paper's experiments, the sampling study, and report.md with figures."""
-import dataclasses
+"""``report.md`` of ``flexcosim paper``: its tables as found, and prose whose every number is computed.
+
+:func:`write` turns what :func:`orchestrator.studies.paper.paper` found into
+the report: the experiments and their figures, the linear analysis, the
+sampling study against its prediction, and the paper's claims on the
+hardware model.
+"""
 import math
-from pathlib import Path
 
 import pandas as pd
 
-from fmus.plant.flexjoint import InitialState
+from fmus.sensor import encoder
 
-from . import hardware, metrics, runs, study, sweeps
-from ..analysis import sampled_data as analysis
-from ..errors import FlexcosimError
-from ..cosim.results import _atomic_write, ensure_folder
-from ..cosim.resolve import resolve
-from ..cosim.scenario import apply, expand, load, validate
-
-EXPERIMENTS = ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc")
-C1, PROP3 = "paper_c1", "paper_int"  # the experiments the report's prose compares
-STUDY = "step_study"
-PROBE_FACTOR = 1.1  # an unstable window between grid points is probed at this multiple of max_stable_step
-_SHOWN = ("final_error_l1", "final_error_l2", "overshoot_l2", "settling_time_l1", "settling_time_l2", "iae_l1",
-          "iae_l2", "max_abs_i_m1", "max_abs_i_m2", "tv_i_m1", "tv_i_m2", "h_zeta_max_increase", "converging")
+from ..storage import atomic_write
+from ..studies import claims, hardware
+from ..studies.paper import C1, PROP3
 
 
-def default_scenarios():
-    """The checkout's ``scenarios/`` folder.
+def write(found, out):
+    """Write ``out/report.md`` from what ``flexcosim paper`` found.
+
+    Parameters
+    ----------
+    found : Paper
+        From :func:`orchestrator.studies.paper.paper`.
+    out : pathlib.Path
+        The paper's output folder.
 
     Returns
     -------
     pathlib.Path
-        ``scenarios/`` beside the ``orchestrator`` package (it exists in a source checkout only).
+        The path of ``report.md``.
     """
-    return Path(__file__).resolve().parents[2] / "scenarios"
+    text = (_report(found.experiments, found.analyses, found.compared, found.bounds, found.probes, found.facts)
+            + "\n" + hardware_section(found.hardware))
+    report = out / "report.md"
+    atomic_write(report, lambda h: h.write(text))
+    return report
 
 
 def _markdown(frame, floatfmt=".4g"):
@@ -42,143 +47,6 @@ def _markdown(frame, floatfmt=".4g"):
     lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + "---|" * len(frame.columns)]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join(lines)
-
-
-def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print):
-    """Run the paper's experiments, the step study and the hardware study, and write ``out/report.md``.
-
-    Every experiment runs (CSV, JSON, figures) and is analysed with each
-    observer method; the step study's sweep runs into ``out/step_study/``,
-    its runs are compared with the sampled-data prediction
-    (``out/step_study_comparison.csv``), and each unstable window between
-    grid points is probed by one more run. The hardware experiments
-    (``hw_*``) and the hardware study (``out/hardware_study/``) then test
-    the paper's claims (:mod:`orchestrator.experiments.claims`).
-
-    Parameters
-    ----------
-    out : path-like
-        Output folder (created if missing).
-    fmu_dir : path-like
-        Where flexcosim's own FMUs are built (built there if needed).
-    jobs : int
-        Parallel runs of the sweep.
-    scenarios_dir : path-like, optional
-        Folder holding the experiments' and the study's TOML files
-        (default: :func:`default_scenarios`).
-    log : callable
-        Called with one progress line per experiment and per sweep.
-
-    Returns
-    -------
-    pathlib.Path
-        The path of ``report.md``.
-
-    Raises
-    ------
-    FlexcosimError
-        A scenario is missing or invalid, or an FMU or output-folder problem.
-    """
-    scenarios_dir = Path(scenarios_dir) if scenarios_dir else default_scenarios()
-    missing = [n for n in EXPERIMENTS + (STUDY,) if not (scenarios_dir / f"{n}.toml").is_file()]
-    if missing:
-        raise FlexcosimError(f"the paper's scenarios are missing from {scenarios_dir}: {', '.join(missing)} "
-                             f"(pass --scenarios DIR; they ship in the source checkout's scenarios/)")
-    experiments = {name: resolve(load(scenarios_dir / f"{name}.toml")) for name in EXPERIMENTS}
-    step_study = load(scenarios_dir / f"{STUDY}.toml")
-    for _, point in expand(step_study):  # every input is checked before anything runs
-        resolve(point)
-    hardware_runs, hardware_study = hardware.check(scenarios_dir)
-    out = ensure_folder(out)
-    rows, analyses, nominal = [], [], {}
-    for name, resolved in experiments.items():
-        scenario = resolved.scenario
-        res, m = runs.run(resolved, out, fmu_dir)
-        nominal[name] = res
-        log(f"{name}: {res.status}, {res.wall_time:.1f} s")
-        rows.append(dict(run=name, controller=scenario.controller.fmu, status=res.status,
-                         **{k: m[k] for k in _SHOWN if k in m}))
-        stateless = resolved.controller.model.stateless
-        for method in ("rk4",) if stateless else ("rk4", "euler"):
-            variant = resolve(load(scenarios_dir / f"{name}.toml",
-                                   [] if stateless else [f"controller.parameters.observer_method={method}"]))
-            a = analysis.analyze(variant)
-            analyses.append(dict(run=name, observer_method="-" if stateless else method,
-                                 conditions="all hold" if all(c["holds"] for c in a["conditions"].values())
-                                 else "VIOLATED", hurwitz=a["hurwitz"],
-                                 slowest_eigenvalue=max(e[0] for e in a["eigenvalues"] if
-                                                        abs(e[0]) > 1e-12 or abs(e[1]) > 1e-12),
-                                 controller_step=a["controller_step"],
-                                 spectral_radius=f"{a['spectral_radius']:.6f}",
-                                 max_stable_step=a["max_stable_step"],
-                                 decoupled=", ".join(a["decoupled_states"])))
-    summary = sweeps.sweep(step_study, out / STUDY, fmu_dir, jobs, log, replace=True)  # the study of these scenarios
-    compared = study.compare(step_study, summary)
-    bounds = study.limits(compared)
-    probes = []
-    for controller, method, step, base in study.probe_steps(step_study, bounds, PROBE_FACTOR):
-        raw = apply(apply(base.raw, "controller.step", step), "name", f"probe_{controller}_{method}_{step:g}")
-        point = validate(raw, f"{base.source} [probe]")
-        resolved = resolve(point)
-        res, m = runs.run(resolved, out / STUDY, fmu_dir)
-        radius = analysis.analyze(resolved)["spectral_radius"]
-        probes.append(dict(controller=controller, observer_method=method, step=step, spectral_radius=radius,
-                           predicted_stable=radius < 1.0, converging=m["converging"],
-                           activity_ratio=m["activity_ratio"], agree=(radius < 1.0) == m["converging"]))
-    probes = pd.DataFrame(probes)
-    _atomic_write(out / "step_study_comparison.csv", lambda h: compared.to_csv(h, index=False))
-    claims_section = hardware.run(hardware_runs, hardware_study, nominal, out, fmu_dir, jobs, log)
-    report = out / "report.md"
-    facts = _facts(experiments)
-    text = _report(pd.DataFrame(rows), pd.DataFrame(analyses), compared, bounds, probes, facts) + "\n" + claims_section
-    _atomic_write(report, lambda h: h.write(text))
-    return report
-
-
-def _setup(resolved):
-    """What the report states about one experiment's set-up, from its resolved scenario."""
-    scenario, plant = resolved.scenario, resolved.plant_parameters
-    return dict(set_point=tuple(resolved.set_point),
-                initial_state=dataclasses.astuple(resolved.plant.get(InitialState)),
-                stop_time=scenario.stop_time, plant_step=scenario.plant.step, controller_step=scenario.controller.step,
-                fmi_version=scenario.fmi_version, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                k_tau=(plant.k_tau1, plant.k_tau2), i_max=(plant.i_max1, plant.i_max2), D_m1=plant.D_m1)
-
-
-def _facts(experiments):
-    """The values the report's prose states besides its tables: set-ups, law parameters, thresholds."""
-    return dict(setup={name: _setup(resolved) for name, resolved in experiments.items()},
-                euler_limits={run: _euler_limits(experiments[run].law_parameters) for run in (C1, PROP3)},
-                converging_ratio=metrics.CONVERGING_RATIO, scan=analysis.SCAN[:2], probe_factor=PROBE_FACTOR)
-
-
-def _euler_limits(P):
-    """Each observer state's explicit Euler limit h = 2 / |d|, d its own diagonal term at the set point.
-
-    At q = q* and x_c = 0 the Jacobian's diagonal is -R_cl_i alpha_l_i beta_l_i for x_cl_i (none when
-    alpha_l_i = 0), -R_cm_i (alpha_m_i beta_m_i + K_c_i) for x_cm_i, and for Prop. 3's sigma_i
-    -K_sigma_i (the Hessian term's derivative in sigma is multiplied by q_m - q* = 0).
-
-    Parameters
-    ----------
-    P : object
-        Law parameters with the per-joint fields ``alpha_l1``, ... (``K_sigma1`` ... when sigma exists).
-
-    Returns
-    -------
-    list of tuple
-        ``(state, formula, limit [s])`` per observer state, in state order.
-    """
-    def get(stem, i):
-        return getattr(P, f"{stem}{i}")
-
-    out = [(f"x_cl{i}", f"2 / (R_cl{i} alpha_l{i} beta_l{i})",
-            2.0 / (get("R_cl", i) * get("alpha_l", i) * get("beta_l", i)))
-           for i in (1, 2) if get("alpha_l", i) != 0]
-    out += [(f"x_cm{i}", f"2 / (R_cm{i} (alpha_m{i} beta_m{i} + K_c{i}))",
-             2.0 / (get("R_cm", i) * (get("alpha_m", i) * get("beta_m", i) + get("K_c", i)))) for i in (1, 2)]
-    out += [(f"sigma{i}", f"2 / K_sigma{i}", 2.0 / get("K_sigma", i)) for i in (1, 2) if hasattr(P, f"K_sigma{i}")]
-    return out
 
 
 def _radius(r):
@@ -361,4 +229,65 @@ the measurements degrades the loop, and the limits are {limit(C1, "rk4")} (C1) a
 {limit(PROP3, "rk4")} (Prop. 3). The radius is not monotonic in h, so the limit is the first crossing.
 
 ![metrics against the step](step_study/step_study_metrics.png)
+"""
+
+
+def claims_markdown(rows):
+    """The claims table as markdown, with the explanations below it.
+
+    Parameters
+    ----------
+    rows : list of dict
+        From :func:`orchestrator.studies.claims.claims`.
+
+    Returns
+    -------
+    str
+    """
+    lines = ["| claim | the paper | nominal model | with friction and encoders |", "|---|---|---|---|"]
+    for row in rows:
+        cells = [row["claim"], f"\"{row['quote']}\""] + [f"**{v}**: {text}" for v, text in (row["nominal"],
+                                                                                          row["hardware"])]
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")  # |e| must not end a cell
+    notes = [f"- *{row['claim']}*: {row['why']}" for row in rows if row["why"]]
+    return "\n".join(lines + [""] + notes)
+
+
+def hardware_section(found):
+    """report.md's section on the paper's claims: the hardware set-up, the claims table, the study's figure.
+
+    Parameters
+    ----------
+    found : Hardware
+        From :func:`orchestrator.studies.hardware.run`.
+
+    Returns
+    -------
+    str
+    """
+    c1 = found.c1
+    plant = c1.plant_parameters
+    P_encoder = c1.component("encoder").get(encoder.EncoderParameters)
+    counts = sorted({int(getattr(P_encoder, name)) for name in encoder.COUNTS})
+    return f"""## The paper's claims
+
+The hardware model adds what the paper names as the cause of its steady-state error: motor friction
+with exact stick, static F_s = {plant.F_s1:g}, {plant.F_s2:g} N m and Coulomb F_c = {plant.F_c1:g},
+{plant.F_c2:g} N m (with k_tau = {plant.k_tau1:g} N m/A, the 0.12 A below which "the actuators are not able
+to provoke any displacement"), and encoders of {", ".join(map(str, counts))} counts/rev between plant
+and controller (`hw_c1` ... `hw_pi`; the PI-PBC estimates its velocities by backward difference of the
+encoder's angles). Every verdict and number below is computed from the runs.
+
+{claims_markdown(found.claims)}
+
+A steady error is one of at least {claims.ERROR_TOL:g} rad that moved less than {claims.SETTLED:g} of itself
+over the last {claims.DRIFT_WINDOW:g} s; oscillation is the links' travel beyond their net motion; chatter is
+the total variation of i_m1 + i_m2 per second over the last 5 s.
+
+### The hardware study
+
+{found.runs_in_study} runs: encoder resolution x controller step x controller, friction on
+(`hardware_study/summary.csv`).
+
+![chatter and final error against the step](hardware_study/{hardware.FIGURE})
 """
