@@ -12,7 +12,8 @@ import pytest
 from fmus.controller import sat_pbc
 from orchestrator.registry import MODELS
 from orchestrator.fmu import binary
-from orchestrator.fmu.build import BuildError, build_all, built_digest, default_sources, source_digest
+from orchestrator.fmu.build import build_all
+from orchestrator.fmu.bundle import BuildError, built_digest, default_sources, source_digest
 from orchestrator.cosim.instance import FmuInstance
 
 ROOT = Path(__file__).resolve().parents[1]

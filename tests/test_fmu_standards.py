@@ -151,7 +151,8 @@ def _parameter_classes():
 
 def test_version_and_guid_come_from_the_build(fmu_paths, fmu3_root):
     from orchestrator import __version__
-    from orchestrator.fmu.build import built_digest, guid
+    from orchestrator.fmu.build import guid
+    from orchestrator.fmu.bundle import built_digest
 
     for fmi, model, root in _descriptions(fmu_paths, fmu3_root):
         path = fmu_paths[model] if fmi == 2 else fmu3_root / "fmi3" / f"{model}.fmu"

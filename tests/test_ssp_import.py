@@ -278,7 +278,7 @@ def _tampered_fmu(fmu, target):
 
 
 def test_an_fmu_is_taken_as_its_model_only_if_it_is_a_build_of_the_installed_sources(fmu_dir, tmp_path):
-    from orchestrator.fmu.build import own_model
+    from orchestrator.fmu.bundle import own_model
 
     assert own_model(fmu_dir / "SatPbc.fmu") == "SatPbc" and own_model(fmu_dir / "FlexJointPlant.fmu") == \
         "FlexJointPlant"

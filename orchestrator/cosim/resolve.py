@@ -208,7 +208,7 @@ def with_own_models(resolved):
     """The scenario again, each component whose ``.fmu`` is flexcosim's build of a registered model as that model.
 
     For what reads the models' equations (the analysis), not for a run: an
-    FMU built from the installed sources (:func:`orchestrator.fmu.build.own_model`),
+    FMU built from the installed sources (:func:`orchestrator.fmu.bundle.own_model`),
     e.g. one of an exported SSP archive, has exactly those equations.
 
     Parameters
@@ -226,7 +226,7 @@ def with_own_models(resolved):
         A component's ``.fmu`` file does not exist, or the parameters the scenario gives such a
         component are refused by its model's checks.
     """
-    from ..fmu.build import own_model
+    from ..fmu.bundle import own_model
     from .scenario import validate
 
     scenario, raw = resolved.scenario, None

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import interrupts, master, metrics, provenance, results
 from ..errors import PostprocessError
-from ..fmu.build import built_digest, source_digest
+from ..fmu.bundle import built_digest, source_digest
 from ..storage import file_digest, portable, remove_leftovers
 from .system import declared_set_point, open_system
 

@@ -1,8 +1,9 @@
 """The client's side of the executor seam: run specs on any executor, and write each run's files here.
 
 :func:`execute` submits :class:`~orchestrator.execution.runspecs.RunSpec` s to
-any :class:`concurrent.futures.Executor`, and writes each run's files here as
-its data arrive: workers (:mod:`orchestrator.execution.worker`) write nothing.
+any :class:`concurrent.futures.Executor`, in chunks that an engine
+(:mod:`orchestrator.execution.engines`) turns into results, and writes each
+run's files here as its data arrive: workers write nothing.
 :func:`run_all` does it on a :class:`~orchestrator.execution.executors.Backend`
 with a progress bar; :func:`backend_for` opens one, and :func:`prepare` builds
 the FMUs before the workers start.
@@ -15,18 +16,16 @@ from ..cosim.scenario import validate
 from ..cosim.system import fmu_files
 from ..errors import FlexcosimError, WorkerLost
 from ..storage import remove_leftovers
-from . import executors, worker
-
-#: Runs submitted ahead of those finished: what an executor holds at once, whatever the sweep's size.
-WINDOW = 256
+from . import engines, executors, worker
 
 
-def execute(specs, executor, progress=None, stop=None, abort=None, share=None, tolerate=False, lost=None):
-    """Run specs on an executor; write each run's files on this side as its data arrive.
+def execute(specs, executor, progress=None, stop=None, abort=None, share=None, tolerate=False, lost=None,
+            engine=engines.FMU):
+    """Run specs on an executor, in the engine's chunks; write each run's files on this side as its data arrive.
 
     A worker writes nothing (:func:`orchestrator.execution.worker.work`); it
-    builds the FMUs it lacks, so build them here first (:func:`sweep` does).
-    At most :data:`WINDOW` runs are submitted ahead of those finished, and a
+    builds the FMUs it lacks, so build them here first (:func:`prepare` does).
+    At most ``engine.window`` runs are submitted ahead of those finished, and a
     result is let go once its files are written, so memory does not grow with
     the number of runs.
 
@@ -38,7 +37,7 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         Any executor: threads, processes (spawn context), a Dask client's ``get_executor()``.
         It is not shut down.
     progress : callable, optional
-        Called with each result as it arrives.
+        Called with each run's result as it arrives.
     stop : StopRequest, optional
         Looked at every 0.1 s (:func:`orchestrator.cosim.interrupts.deferred`).
     abort : callable, optional
@@ -52,6 +51,8 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
     lost : callable, optional
         ``lost() -> str or None``, looked at every 0.1 s: a worker that died
         (:attr:`orchestrator.execution.executors.Backend.lost`).
+    engine : engine
+        Runs the chunks (:data:`orchestrator.execution.engines.FMU` by default).
 
     Returns
     -------
@@ -70,22 +71,22 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         A stop signal arrived (it comes before any error of a run it also
         reached, :func:`_raise_for_worker`); the runs not yet started are cancelled.
     """
-    todo, running, done, shared = iter(specs), {}, [], {}
+    todo, running, done, shared = _chunks(specs, engine.chunk_size), {}, [], {}
 
-    def blobs(spec):
-        for _, sha, path in spec.shipped:
+    def blobs(chunk):
+        for _, sha, path in {entry for spec in chunk for entry in spec.shipped}:
             if sha not in shared:
                 data = worker.fmu_bytes(path, sha)
                 shared[sha] = share(data) if share else data
-        return {sha: shared[sha] for _, sha, _ in spec.shipped}
+        return {sha: shared[sha] for spec in chunk for _, sha, _ in spec.shipped}
 
     def submit():
-        for spec in todo:
+        for chunk in todo:
             try:
-                running[executor.submit(worker.work, spec, blobs(spec))] = spec
+                running[executor.submit(engine.work, chunk, blobs(chunk))] = chunk
             except Exception as error:  # a pool a dead worker broke refuses new runs
-                _raise_for_worker(error, stop, spec.name)
-            if len(running) >= WINDOW:
+                _raise_for_worker(error, stop, _names(chunk))
+            if sum(map(len, running.values())) >= engine.window:
                 return
 
     try:
@@ -95,13 +96,20 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
                                                   return_when=concurrent.futures.FIRST_COMPLETED)
             failure = None
             for future in [f for f in running if f in finished]:  # in the order submitted
+                chunk = running.pop(future)
                 try:
-                    done.append(_store(running.pop(future), future, tolerate, stop))
-                except BaseException as error:  # the runs that finished beside it are written first
+                    outcomes = _outcomes(chunk, future, stop)
+                except BaseException as error:  # as below
                     failure = failure or error
                     continue
-                if progress:
-                    progress(done[-1])
+                for spec, outcome in zip(chunk, outcomes):
+                    try:
+                        done.append(_store(spec, outcome, tolerate))
+                    except BaseException as error:  # the runs that finished beside it are written first
+                        failure = failure or error
+                        continue
+                    if progress:
+                        progress(done[-1])
             if failure:
                 raise failure
             if finished:
@@ -110,7 +118,7 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
                 stop.raise_if_set()
             dead = lost() if lost else None
             if dead:
-                going = [s.name for s in running.values()]
+                going = [s.name for chunk in running.values() for s in chunk]
                 named = ", ".join(going[:4]) + (f" and {len(going) - 4} more" if len(going) > 4 else "")
                 raise WorkerLost(f"a worker process died ({dead}) under one of the runs {named}; the runs "
                                  f"finished before are kept, and the same command again does the rest")
@@ -123,10 +131,42 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
     return done
 
 
-def _store(spec, future, tolerate, stop=None):
-    """Write a finished future's run (on the client) and give its ``(name, status, metrics)``."""
+def _chunks(specs, size):
+    """Tuples of ``size`` specs (the last may be shorter), taken from ``specs`` as they are asked for."""
+    todo = iter(specs)
+    while chunk := tuple(spec for _, spec in zip(range(size), todo)):
+        yield chunk
+
+
+def _names(chunk):
+    return chunk[0].name if len(chunk) == 1 else f"{chunk[0].name} (and {len(chunk) - 1} more of its chunk)"
+
+
+def _outcomes(chunk, future, stop):
+    """A finished task's outcome per spec; a stop signal comes first, a dead worker is WorkerLost.
+
+    A FlexcosimError that ended the whole task is the outcome of each of its runs.
+    """
     try:
-        res, failures = _outcome(spec, future, stop)
+        outcomes = future.result()
+    except Exception as error:
+        try:
+            _raise_for_worker(error, stop, _names(chunk))
+        except FlexcosimError as failure:
+            if isinstance(failure, WorkerLost):
+                raise
+            return [failure] * len(chunk)
+    if len(outcomes) != len(chunk):
+        raise ValueError(f"an engine gave {len(outcomes)} outcomes for {len(chunk)} runs")
+    return outcomes
+
+
+def _store(spec, outcome, tolerate):
+    """Write a run's outcome (on the client) and give its ``(name, status, metrics)``."""
+    try:
+        if isinstance(outcome, BaseException):
+            raise outcome
+        res, failures = outcome
         if tolerate and failures:
             raise FlexcosimError("; ".join(f"{what}: {why}" for what, why in failures.items()))
         runs.save(res, spec.out_dir, spec.key, failures, spec.table, spec.table_format)
@@ -137,14 +177,6 @@ def _store(spec, future, tolerate, stop=None):
             raise
         return spec.name, f"failed: {_one_line(error)}", {}
     return spec.name, res.status, res.info["metrics"]
-
-
-def _outcome(spec, future, stop):
-    """A finished future's ``(results, failures)``; a stop signal comes first, a dead worker is WorkerLost."""
-    try:
-        return future.result()
-    except Exception as error:
-        _raise_for_worker(error, stop, spec.name)
 
 
 def _raise_for_worker(error, stop, name):
@@ -241,8 +273,8 @@ def prepare(out_dir, points, fmu_dir):
         fmu_files(point, fmu_dir)  # build once per set of FMUs, before the workers start
 
 
-def run_all(pending, backend, label, stop, total=None, tolerate=False):
-    """:func:`execute` on a backend with a progress bar; the backend's workers are killed on an early end.
+def run_all(pending, backend, label, stop, total=None, tolerate=False, engine=engines.FMU):
+    """:func:`execute` on a backend with a progress bar of runs; the backend's workers are killed on an early end.
 
     Parameters
     ----------
@@ -258,6 +290,8 @@ def run_all(pending, backend, label, stop, total=None, tolerate=False):
         The number of runs, when ``pending`` has no length.
     tolerate : bool
         As :func:`execute`.
+    engine : engine
+        As :func:`execute`.
 
     Returns
     -------
@@ -271,4 +305,4 @@ def run_all(pending, backend, label, stop, total=None, tolerate=False):
         return []
     with tqdm(total=total, desc=label, unit="run") as bar:
         return execute(pending, backend.executor, lambda _: bar.update(), stop, backend.abort, backend.share,
-                       tolerate, backend.lost)
+                       tolerate, backend.lost, engine)

@@ -32,7 +32,8 @@ from ..cosim import interrupts, runs
 from ..cosim.resolve import resolve
 from ..cosim.scenario import validate
 from ..errors import FlexcosimError
-from ..fmu.build import build_all, built_digest, source_digest
+from ..fmu.build import build_all
+from ..fmu.bundle import built_digest, source_digest
 from ..storage import cache_dir, store_once
 
 
@@ -207,7 +208,7 @@ def probe(models):
     Returns
     -------
     dict
-        ``(model, fmi_version)`` -> digest (:func:`orchestrator.fmu.build.source_digest`).
+        ``(model, fmi_version)`` -> digest (:func:`orchestrator.fmu.bundle.source_digest`).
 
     Raises
     ------

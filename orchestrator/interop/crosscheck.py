@@ -182,7 +182,7 @@ def write(out, fmu_dir="build/fmus", options=OPTIONS):
     ------
     FlexcosimError
         A folder cannot be created, or an FMU cannot be built
-        (:class:`~orchestrator.fmu.build.BuildError`).
+        (:class:`~orchestrator.fmu.bundle.BuildError`).
     """
     out = ensure_folder(out)
     folders = {}
