@@ -52,6 +52,7 @@ class Exchange:
 
     def __init__(self, system, scenario):
         self.h, self.t0, self.jacobi = scenario.base_step, scenario.start_time, scenario.algorithm == "jacobi"
+        self.j = 0  # the grid point the master is at (see orchestrator.cosim.master.walk)
         self.source = scenario.source
         self.values, self.slot, self.parts = [], {}, {}
         by_target = {(link.target, link.input): link for link in system.links}

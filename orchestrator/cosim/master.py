@@ -134,45 +134,26 @@ def run(system, scenario, stop=None):
     """
     ex = Exchange(system, scenario)
     h, t0, J = scenario.base_step, scenario.start_time, scenario.base_steps
-    M = int(round((scenario.output_interval or h) / h))
     columns, row_of = ex.recorder(scenario.record)
-    shape = (J // M + 1, 1 + len(columns))
+    shape = (J // _every(scenario) + 1, 1 + len(columns))
     _check_size(scenario, *shape)
     rows = np.full(shape, np.nan)
-    n_rows, diverged_at, reason = 0, None, ""
+    n_rows = 0
+
+    def record(t):
+        nonlocal n_rows
+        rows[n_rows, 0] = t
+        rows[n_rows, 1:] = row_of()
+        n_rows += 1
+
     ex.initial_exchange()
     started = clock.perf_counter()
-    j = 0
     try:
-        for j in range(J + 1):
-            for off, samplers, publishers in ex.events_before(j):  # off-grid instants in (t_{j-1}, t_j)
-                if stop:
-                    stop.raise_if_set()
-                reason = ex.exchange(j - 1, off, samplers=samplers, publishers=publishers)
-                if reason:
-                    diverged_at = t0 + (j - 1) * h + off
-                    break
-            if reason:
-                break
-            if stop:
-                stop.raise_if_set()
-            samplers, publishers = ex.events_at(j)
-            reason = ex.exchange(j, 0.0, due=ex.due(j, J), samplers=samplers, publishers=publishers)
-            t = t0 + j * h
-            if j % M == 0:
-                rows[n_rows, 0] = t
-                rows[n_rows, 1:] = row_of()
-                n_rows += 1
-            if reason:
-                diverged_at = t
-                break
-        else:
-            ex.finish(J)
+        diverged_at, reason = walk(ex, scenario, record, stop)
     except FmuError as error:
         if _interrupted(system.instances.values()):
             raise KeyboardInterrupt(str(error)) from None
-        diverged_at = t0 + j * h
-        reason = str(error)
+        diverged_at, reason = t0 + ex.j * h, str(error)
     wall = clock.perf_counter() - started
     table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns)
     units = {"time": "s"}
@@ -189,6 +170,55 @@ def run(system, scenario, stop=None):
         if role in scenario.names:
             info[f"{role}_step"] = scenario.component(role).step
     return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+
+
+def _every(scenario):
+    """The base steps between two rows of the table: ``output_interval`` (default: the base step)."""
+    h = scenario.base_step
+    return int(round((scenario.output_interval or h) / h))
+
+
+def walk(ex, scenario, record, stop=None):
+    """The time grid: every exchange of a run from t0 on, after its initial exchange; a row recorded at each output instant.
+
+    Parameters
+    ----------
+    ex : Exchange
+        The run's exchange, after :meth:`~orchestrator.cosim.exchange.Exchange.initial_exchange`;
+        ``ex.j`` tells the grid point it is at.
+    scenario : Scenario
+    record : callable
+        ``record(t)``: a row at time t, after the exchange at t (every ``output_interval``).
+    stop : StopRequest, optional
+        Looked at before every communication point.
+
+    Returns
+    -------
+    diverged_at : float or None
+        When a check stopped the run (None: it reached ``stop_time``).
+    reason : str
+        Why ('' if it did not stop).
+    """
+    h, t0, J, M = scenario.base_step, scenario.start_time, scenario.base_steps, _every(scenario)
+    for j in range(J + 1):
+        ex.j = j
+        for off, samplers, publishers in ex.events_before(j):  # off-grid instants in (t_{j-1}, t_j)
+            if stop:
+                stop.raise_if_set()
+            reason = ex.exchange(j - 1, off, samplers=samplers, publishers=publishers)
+            if reason:
+                return t0 + (j - 1) * h + off, reason
+        if stop:
+            stop.raise_if_set()
+        samplers, publishers = ex.events_at(j)
+        reason = ex.exchange(j, 0.0, due=ex.due(j, J), samplers=samplers, publishers=publishers)
+        t = t0 + j * h
+        if j % M == 0:
+            record(t)
+        if reason:
+            return t, reason
+    ex.finish(J)
+    return None, ""
 
 
 def _interrupted(instances):

@@ -263,6 +263,34 @@ def _check_foreign_parameters(resolved, instances):
         raise ScenarioError(problems)
 
 
+def connect(resolved, instances, feed):
+    """The connections of a system, checked, and its Gauss-Seidel order.
+
+    Parameters
+    ----------
+    resolved : Resolved
+    instances : dict
+        Component name -> an instance (its variables; nothing is called on it).
+    feed : dict
+        Component name -> {output: the inputs it depends on directly} (:func:`feedthrough`).
+
+    Returns
+    -------
+    links : list of Link
+    order : list of str
+
+    Raises
+    ------
+    ScenarioError
+        A foreign FMU's parameter that it does not declare, a connection that does not fit,
+        an input not connected or connected twice, or an algebraic loop.
+    """
+    resolved_links = links(resolved.scenario, instances)
+    _check_foreign_parameters(resolved, instances)
+    _check_links(resolved, instances, resolved_links)
+    return resolved_links, _order(resolved.scenario, resolved_links, feed)
+
+
 def declared_set_point(controller):
     """q* = (q_ref1, q_ref2) from a controller FMU's start values, or None if it declares none.
 
@@ -321,11 +349,8 @@ def open_system(resolved, fmu_dir="build/fmus", paths=None):
     try:
         for role in scenario.names:
             instances[role] = FmuInstance(paths[role], role)
-        resolved_links = links(scenario, instances)
-        _check_foreign_parameters(resolved, instances)
-        _check_links(resolved, instances, resolved_links)
         feed = {name: feedthrough(inst) for name, inst in instances.items()}
-        order = _order(scenario, resolved_links, feed)
+        resolved_links, order = connect(resolved, instances, feed)
         for role in scenario.names:
             try:
                 instances[role].initialize(resolved.component(role).values, scenario.start_time)
