@@ -36,7 +36,7 @@ C_HOST = ROOT / "examples" / "c_host" / "host.c"
 
 
 def c_host(tmp_path, fmu_paths):
-    """The README's C host, compiled, with the plant and SatPbc unpacked beside it, as a user would run them.
+    """The C host of docs/other-tools.md, compiled, with the plant and SatPbc unpacked beside it, as a user runs them.
 
     Returns ``(binary, folders, env)``: ``env`` is this process's environment without anything that
     would help the FMUs find Python (nothing preloaded, no virtual environment).

@@ -1,4 +1,4 @@
-"""The README's C-host example, as a user would run it: gcc, unzip, run (nothing preloaded), compare."""
+"""The C-host example of docs/other-tools.md, as a user would run it: gcc, unzip, run (nothing preloaded), compare."""
 import shutil
 import subprocess
 
