@@ -11,7 +11,7 @@ from fmpy.ssp.ssd import read_ssd
 
 from orchestrator import cli
 from orchestrator.cosim.resolve import resolve
-from orchestrator.cosim.scenario import load
+from orchestrator.interop.sources import load
 from orchestrator.interop import export
 from orchestrator.interop.ssp_import import raw_scenario
 
@@ -278,7 +278,7 @@ def _tampered_fmu(fmu, target):
 
 
 def test_an_fmu_is_taken_as_its_model_only_if_it_is_a_build_of_the_installed_sources(fmu_dir, tmp_path):
-    from orchestrator.fmu.build import own_model
+    from orchestrator.fmu.bundle import own_model
 
     assert own_model(fmu_dir / "SatPbc.fmu") == "SatPbc" and own_model(fmu_dir / "FlexJointPlant.fmu") == \
         "FlexJointPlant"
@@ -310,7 +310,7 @@ def test_a_sweep_of_an_archive_resumes_whatever_the_cache_folder(c1_archive, tmp
     import concurrent.futures
 
     from orchestrator.cosim.scenario import validate
-    from orchestrator.experiments import sweeps
+    from orchestrator.studies import sweeps
 
     def study():
         raw = dict(raw_scenario(c1_archive), sweep={"controller.step": [0.001, 0.002]})
