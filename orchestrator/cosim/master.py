@@ -156,20 +156,44 @@ def run(system, scenario, stop=None):
         diverged_at, reason = t0 + ex.j * h, str(error)
     wall = clock.perf_counter() - started
     table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns)
+    info = describe(system, scenario, ex, columns)
+    table.attrs["units"] = info["units"]
+    return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+
+
+def describe(system, scenario, ex, columns):
+    """What a run's JSON says of the master: its settings, the system, the timing, the recorded columns' units.
+
+    Parameters
+    ----------
+    system : System
+        The run's system (its instances' variables give the units).
+    scenario : Scenario
+    ex : Exchange
+        The run's exchange (its timing record).
+    columns : list of str
+        The recorded columns, ``<component>.<variable>``.
+
+    Returns
+    -------
+    dict
+        ``scenario``, ``algorithm``, ``delay_steps``, ``base_step``, ``stop_time``, ``units`` (column ->
+        unit, ``time`` included), ``components``, ``connections``, ``order``, ``timing``, and the
+        ``plant_step`` and ``controller_step`` where the system has these components.
+    """
     units = {"time": "s"}
     for column in columns:
         name, variable = column.split(".", 1)
         units[column] = unit_of(system.instances[name].variables[variable])
-    table.attrs["units"] = units
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                base_step=h, stop_time=scenario.stop_time, units=units,
+                base_step=scenario.base_step, stop_time=scenario.stop_time, units=units,
                 components={n: dict(fmu=c.fmu, step=c.step) for n, c in scenario.components},
                 connections=[str(link) for link in system.links], order=list(system.order),
                 timing=ex.timing_record())
     for role in ("plant", "controller"):
         if role in scenario.names:
             info[f"{role}_step"] = scenario.component(role).step
-    return Results(scenario.name, table, diverged_at is not None, diverged_at, reason, wall, info)
+    return info
 
 
 def _every(scenario):
