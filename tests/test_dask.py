@@ -179,7 +179,7 @@ def test_a_worker_reads_no_file_of_the_clients(tmp_path, fmu_dir, monkeypatch):
     raw = {"name": "w", "stop_time": 0.2, "plant": {"fmu": "Plant.fmu", "step": 0.001},
            "controller": {"fmu": "SatPbc", "step": 0.001}}
     point = resolve(validate(raw, str(client / "w.toml")))
-    spec = runspecs.Planner(tmp_path / "out", fmu_dir).spec(point, {})
+    spec = runspecs.Planner(tmp_path / "out", fmu_dir).spec(point.scenario, {})
     (name, sha, path), = spec.shipped
     assert name == "plant" and Path(path) == client / "Plant.fmu"
     blobs = {sha: worker.fmu_bytes(path, sha)}

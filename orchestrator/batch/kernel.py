@@ -41,6 +41,8 @@ MODULES = (fmus.numerics, flexjoint, friction, motion, saturation, interface, sa
 COMPLETED, DIVERGED, FAILED = 0, 1, 2
 #: The laws, by their code in the loop (:data:`orchestrator.batch.records.LAWS`).
 SAT_PBC, SAT_INT_PBC, PI_PBC = 0, 1, 2
+#: The plant's outputs by group: the angles (its state), then the rates; the rest after them.
+N_ANGLES, N_MEASURED = len(flexjoint.MEASURED) // 2, len(flexjoint.MEASURED)
 
 
 def _register():
@@ -51,6 +53,30 @@ def _register():
 
 
 _register()
+
+
+@register_jitable
+def _plant_read(P, x, i_m, faulted, mode, refs, start, count, slots):
+    """The plant's outputs that a read takes, into their slots: as the FMU, only the groups asked for.
+
+    The angles are the state; the rates cost a solve of the mass matrix; the rest (H, tau, F_f,
+    stuck, fault) more. A read of the angles alone (what a controller is given) computes nothing.
+    """
+    highest = 0
+    for i in range(0, count, 2):
+        highest = max(highest, refs[start + i])
+    if highest >= N_MEASURED:
+        out = flexjoint.outputs(P, x, (i_m[0], i_m[1]), faulted, (mode[0], mode[1]),
+                                flexjoint.motor_torque(P, i_m[0], i_m[1]))
+        for i in range(0, count, 2):
+            slots[refs[start + i + 1]] = out[refs[start + i]]
+    elif highest >= N_ANGLES:
+        measured = flexjoint.measured(P, x)
+        for i in range(0, count, 2):
+            slots[refs[start + i + 1]] = measured[refs[start + i]]
+    else:
+        for i in range(0, count, 2):
+            slots[refs[start + i + 1]] = x[refs[start + i]]
 
 
 @register_jitable
@@ -85,15 +111,19 @@ def _measurements(law, L, inputs, started, q_prev, h_prev, z_v):
 
 
 @register_jitable
-def _failing(values, count, rad, fault, limit):
-    """True where the master's check of a component stops the run (see ``orchestrator.cosim.exchange``)."""
+def _failing(values, count, rad, c, fault, limit):
+    """True where the master's check of component ``c`` stops the run (see ``orchestrator.cosim.exchange``).
+
+    ``rad`` is indexed in place: a slice of an array shared by the threads would count references to it,
+    and the threads would take turns at that count.
+    """
     if fault >= 0 and values[fault] != 0.0:
         return True
     for i in range(count):
         if not math.isfinite(values[i]):
             return True
     for i in range(count):
-        if rad[i] and abs(values[i]) > limit:
+        if rad[c, i] and abs(values[i]) > limit:
             return True
     return False
 
@@ -129,10 +159,7 @@ def _run(r, ops, refs, floats, n_slots, roles, rad, fault, limits, plant_P, plan
         code, c, start, count = ops[k, 0], ops[k, 1], ops[k, 2], ops[k, 3]
         if code == READ:
             if c == plant_c:
-                tau = flexjoint.motor_torque(P, i_m[0], i_m[1])
-                out = flexjoint.outputs(P, x, (i_m[0], i_m[1]), faulted, (mode[0], mode[1]), tau)
-                for i in range(0, count, 2):
-                    slots[refs[start + i + 1]] = out[refs[start + i]]
+                _plant_read(P, x, i_m, faulted, mode, refs, start, count, slots)
             elif c == controller_c:
                 y = _measurements(law, L, c_in, started, q_prev, h_prev, z_v)
                 _law_outputs(law, L, x_c, y, c_out)
@@ -181,7 +208,7 @@ def _run(r, ops, refs, floats, n_slots, roles, rad, fault, limits, plant_P, plan
         elif code == CHECK and failed < 0:  # after one fails, the master makes no other check of the exchange
             for i in range(count):
                 checked[i] = slots[refs[start + i]]
-            if _failing(checked, count, rad[c], fault[c], limits[c]):
+            if _failing(checked, count, rad, c, fault[c], limits[c]):
                 failed, stopped[r, 0], stopped[r, 1] = k, k, c
                 source = i_m if c == plant_c else (c_in if c == controller_c else e_in)
                 for i in range(len(source)):
@@ -244,16 +271,30 @@ def run(ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, 
         the rows recorded; the outputs of the check that failed, and that component's inputs.
     """
     for r in numba.prange(len(plant_P)):
-        times, kept, finite = np.empty(n_rows), np.empty((len(kept_at), n_rows)), np.ones(1, np.bool_)
-        status[r], stopped[r, 2] = FAILED, 0
-        try:
-            _run(r, ops, refs, floats, n_slots, roles, rad, fault, limits, plant_P, plant_tol, plant_x0, plant_mode0,
-                 law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row, status, stopped,
-                 checked[r], inputs[r], times, kept, finite)
-        except Exception:  # noqa: BLE001 - numba passes no exception object: the operation says where it failed
-            status[r] = FAILED
-        L = law_P[r]
-        n = stopped[r, 2]
-        if n > 0:
-            metrics.compute(times, kept, n, kept_at >= 0, (L.q_ref1, L.q_ref2), status[r] != COMPLETED, finite[0],
-                            values[r], np.empty(n))
+        _guarded(r, ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, plant_tol, plant_x0,
+                 plant_mode0, law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row,
+                 status, values, stopped, checked, inputs)
+
+
+@register_jitable
+def _guarded(r, ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, plant_tol, plant_x0,
+             plant_mode0, law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row,
+             status, values, stopped, checked, inputs):
+    """One run: :func:`_run`, a step that raises ending it as :data:`FAILED`; then its metrics.
+
+    The ``try`` is here, not in the loop over the runs: a loop with more than one way out would not
+    run in parallel.
+    """
+    times, kept, finite = np.empty(n_rows), np.empty((len(kept_at), n_rows)), np.ones(1, np.bool_)
+    status[r], stopped[r, 2] = FAILED, 0
+    try:
+        _run(r, ops, refs, floats, n_slots, roles, rad, fault, limits, plant_P, plant_tol, plant_x0, plant_mode0,
+             law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row, status, stopped,
+             checked[r], inputs[r], times, kept, finite)
+    except Exception:  # noqa: BLE001 - numba passes no exception object: the operation says where it failed
+        status[r] = FAILED
+    L = law_P[r]
+    n = stopped[r, 2]
+    if n > 0:
+        metrics.compute(times, kept, n, kept_at >= 0, (L.q_ref1, L.q_ref2), status[r] != COMPLETED, finite[0],
+                        values[r], np.empty(n))

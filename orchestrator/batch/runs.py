@@ -9,6 +9,8 @@ run, as :func:`orchestrator.cosim.runs.simulate` followed by
 why, in the master's words), the metrics, the master's description of the
 run, and the table where one is kept.
 """
+import functools
+import importlib.metadata
 import json
 import time
 
@@ -45,6 +47,18 @@ def schedule_key(resolved):
     for name in resolved.scenario.names:
         raw[name] = {k: v for k, v in raw[name].items() if k != "parameters"}
     return json.dumps(raw, sort_keys=True, default=str)
+
+
+_TRACED = {}  # schedule key -> Schedule: a worker traces each schedule once, however many chunks it runs
+_MAX_TRACED = 8
+
+
+def _traced(key, resolved):
+    if key not in _TRACED:
+        if len(_TRACED) >= _MAX_TRACED:
+            _TRACED.pop(next(iter(_TRACED)))
+        _TRACED[key] = schedule.trace(resolved)
+    return _TRACED[key]
 
 
 def _roles(trace):
@@ -133,7 +147,7 @@ def simulate(runs, tables=()):
         if schedule_key(resolved) != key:
             raise ValueError(f"{resolved.scenario.source}: its schedule differs from the batch's first run's")
     started = time.perf_counter()
-    trace = schedule.trace(first)
+    trace = _traced(key, first)
     roles = _roles(trace)
     rad, fault, limits = _checks(trace, first.scenario)
     plants, tolerances, x0, mode0, laws, encoders, words = _inputs(runs, trace)
@@ -183,19 +197,29 @@ def _results(resolved, trace, k, status, values, stopped, checked, inputs, kept_
     info = dict(trace.info, engine="batch", q_ref=list(resolved.set_point))
     info["metrics"] = metrics.as_dict(values, kept_at >= 0, status != kernel.COMPLETED, diverged_at)
     info.update(_provenance(resolved))
-    return Results(scenario.name, frame, status != kernel.COMPLETED, diverged_at, reason, wall, info)
+    return Results(scenario.name, frame, bool(status != kernel.COMPLETED), diverged_at, reason, wall, info)
+
+
+@functools.lru_cache(maxsize=1)
+def _versions():
+    from ..cosim.provenance import versions
+
+    return dict(versions(), numba=importlib.metadata.version("numba"))
+
+
+@functools.lru_cache(maxsize=64)
+def _digest(model, fmi):
+    return source_digest(model, fmi)
 
 
 def _provenance(resolved):
     """The batch's provenance of a run: versions, each model's FMU digest, every parameter it ran with."""
-    from ..cosim.provenance import versions
-
     scenario = resolved.scenario
     models, parameters = {}, {}
     for name in scenario.names:
         component = resolved.component(name)
         models[name] = dict(model=component.model.name, fmi_version=scenario.fmi_version,
-                            digest=source_digest(component.model.name, scenario.fmi_version))
+                            digest=_digest(component.model.name, scenario.fmi_version))
         parameters[name] = {field: getattr(group, field) for group in component.groups.values()
                             for field in group.__dataclass_fields__}
-    return dict(versions=versions(), models=models, parameters=parameters, resolved_scenario=scenario.raw)
+    return dict(versions=_versions(), models=models, parameters=parameters, resolved_scenario=scenario.raw)

@@ -76,18 +76,56 @@ def apply(raw, key, value, source="<scenario>"):
     ScenarioError
         A part of ``key`` before the last one names a value that is not a table.
     """
-    raw = copy.deepcopy(raw)
-    node = raw
+    return apply_all(copy.deepcopy(raw), [(key, value)], source)
+
+
+def _parts(key):
+    """The tables of a dotted key, then its name: under ``sweep`` and ``montecarlo`` the rest is one key."""
     parts = key.split(".")
     if parts[0] in ("sweep", "montecarlo") and len(parts) > 2:  # their keys are dotted keys themselves
         parts = [parts[0], ".".join(parts[1:])]
-    for i, part in enumerate(parts[:-1]):
-        child = node.setdefault(part, {})
-        if not isinstance(child, dict):
-            raise ScenarioError([f"{source}: {key}: {'.'.join(parts[:i + 1])} is not a table"])
-        node = child
-    node[parts[-1]] = value
-    return raw
+    return parts
+
+
+def apply_all(raw, items, source="<scenario>"):
+    """A copy of ``raw`` with each dotted key of ``items`` set in turn, as :func:`apply` would.
+
+    Only the tables on the keys' paths are copied: the rest is shared with ``raw``, so the result
+    is for reading (:func:`orchestrator.cosim.scenario.validate`); :func:`apply` it to change it
+    again. A Monte Carlo study makes one scenario per sample this way, without a deep copy each.
+
+    Parameters
+    ----------
+    raw : dict
+        A raw scenario dict; not changed.
+    items : iterable of tuple
+        ``(dotted key, value)`` pairs.
+    source : str or path-like
+        The scenario's name in the error message.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    ScenarioError
+        A part of a key before its last one names a value that is not a table.
+    """
+    out = dict(raw)
+    fresh = {id(out)}  # the tables made or copied here, which may be changed
+    for key, value in items:
+        parts, node = _parts(key), out
+        for i, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None or isinstance(child, dict) and id(child) not in fresh:
+                child = node[part] = {} if child is None else dict(child)
+                fresh.add(id(child))
+            elif not isinstance(child, dict):
+                raise ScenarioError([f"{source}: {key}: {'.'.join(parts[:i + 1])} is not a table"])
+            node = child
+        node[parts[-1]] = value
+    return out
 
 
 def blame_overrides(error, source, overrides):

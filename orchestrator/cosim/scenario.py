@@ -310,8 +310,9 @@ def _components(check, raw):
         if key in TOP_KEYS or not isinstance(value, dict):
             continue  # an unknown non-table key is reported as an unknown key
         # a table without fmu whose name is near a schema key or a component is a typo (a --set one too)
-        close = difflib.get_close_matches(key, TOP_KEYS + tuple(n for n in named if n != key), n=1, cutoff=0.75)
-        if "fmu" not in value and close:
+        close = "fmu" not in value and difflib.get_close_matches(key, TOP_KEYS + tuple(n for n in named if n != key),
+                                                                 n=1, cutoff=0.75)
+        if close:
             check.problem(key, f"unknown key (did you mean {close[0]!r}?); a component table needs an fmu key")
             reported.append(key)
             continue

@@ -75,13 +75,13 @@ class Planner:
         self.out_dir, self.fmu_dir = Path(out_dir).absolute(), Path(fmu_dir).absolute()
         self.table, self.table_format, self._digests, self._shas = table, table_format, {}, {}
 
-    def spec(self, resolved, values):
-        """The spec of one resolved run.
+    def spec(self, point, values):
+        """The spec of one run.
 
         Parameters
         ----------
-        resolved : Resolved
-            The run's resolved scenario (its name names the run's files).
+        point : Scenario
+            The run's validated scenario (its name names the run's files).
         values : dict
             What this run varies: dotted key -> value.
 
@@ -94,7 +94,6 @@ class Planner:
         BuildError
             The FMU sources are incomplete or the FMI runtime is missing.
         """
-        point = resolved.scenario
         fmus = tuple(point.fmu_path(name, self.fmu_dir) for name in point.names)
         if fmus not in self._digests:  # hashing the sources takes ~10 ms: once per set of FMUs
             self._digests[fmus] = fmu_digests(point, self.fmu_dir)

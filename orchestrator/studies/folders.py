@@ -38,7 +38,9 @@ def _is_run(meta):
 
 
 #: Files of a whole sweep or Monte Carlo study (besides its runs'), removed with its runs by ``replace``.
-FOLDER_FILES = ("summary.csv", "montecarlo.csv", "montecarlo.json")
+FOLDER_FILES = ("summary.csv", "montecarlo.csv", "montecarlo.json", "engine.json")
+#: A sweep's record of the engine its runs ran on, and why (a Monte Carlo study's is in montecarlo.json).
+ENGINE = "engine.json"
 FOLDER_FIGURES = ("metrics", "histograms", "scatter")
 
 

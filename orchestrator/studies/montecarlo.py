@@ -42,9 +42,10 @@ import pandas as pd
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
 from ..cosim.results import check_format, strict_json
-from ..cosim.overrides import apply
+from ..cosim.overrides import apply, apply_all
 from ..cosim.scenario import validate
 from ..errors import FlexcosimError, PostprocessError, ScenarioError
+from ..execution import agreement, engines
 from ..execution.execute import backend_for, prepare, run_all
 from ..execution.runspecs import Planner
 from ..storage import atomic_write
@@ -122,21 +123,23 @@ class MonteCarloPlan:
         -------
         RunSpec
         """
-        return self.planner.spec(_resolved(self.scenario, sample.index, sample.values), sample.values)
+        return self.planner.spec(_validated(self.scenario, sample.index, sample.values), sample.values)
 
 
 def _base(scenario):
     return {k: v for k, v in scenario.raw.items() if k != "montecarlo"}
 
 
+def _validated(scenario, index, values):
+    """Sample ``index``'s scenario, validated (ScenarioError: it is rejected)."""
+    source = f"{scenario.source} [montecarlo sample {index}]"
+    items = list(values.items()) + [("name", f"{scenario.name}-{index:05d}")]
+    return validate(apply_all(_base(scenario), items, source), source)
+
+
 def _resolved(scenario, index, values):
     """Sample ``index``'s scenario, validated and resolved (ScenarioError: it is rejected)."""
-    source = f"{scenario.source} [montecarlo sample {index}]"
-    raw = _base(scenario)
-    for key, value in values.items():
-        raw = apply(raw, key, value, source)
-    raw = apply(raw, "name", f"{scenario.name}-{index:05d}", source)
-    return resolve(validate(raw, source))
+    return resolve(_validated(scenario, index, values))
 
 
 def check(scenario, samples=None, seed=None):
@@ -221,7 +224,7 @@ def plan(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, table
                 source = f"{scenario.source} [montecarlo sample {index}]: "
                 drawn.append(Sample(index, name, values, "; ".join(p.removeprefix(source) for p in error.problems)))
                 continue
-            spec = planner.spec(resolved, values)
+            spec = planner.spec(resolved.scenario, values)
             drawn.append(Sample(index, name, values, key=spec.key, finished=planner.finished(resolved, spec)))
     identity = apply(scenario.raw, "montecarlo.seed", seed)
     identity["montecarlo"].pop("samples", None)
@@ -252,7 +255,7 @@ class Study:
 
 def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None, jobs=None, cluster=None,
                scheduler=None, executor=None, replace=False, tables=False, log=print, table_format="csv",
-               figures=None):
+               figures=None, engine="auto", crosscheck=agreement.DEFAULT_RUNS):
     """Run a Monte Carlo study: sample, run what is not finished, write the table, statistics and figures.
 
     Parameters
@@ -277,6 +280,12 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
         The format of the tables kept (``"parquet"`` needs ``tables``); ``montecarlo.csv`` is CSV whatever it is.
     figures : Figures, optional
         Draws the study's figures (:func:`summarize`); None draws none.
+    engine : {"auto", "batch", "fmu"}
+        What runs the samples (:func:`orchestrator.execution.engines.choose`): ``"auto"`` takes the
+        batch engine wherever the scenario allows it.
+    crosscheck : int
+        On the batch engine, this many samples run on both engines too
+        (:mod:`orchestrator.execution.agreement`); 0 checks none.
 
     Returns
     -------
@@ -285,9 +294,12 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
     Raises
     ------
     FlexcosimError
-        Bad input (exit 2), before anything is written: also a format other than CSV without ``tables``.
+        Bad input (exit 2), before anything is written: also a format other than CSV without ``tables``,
+        and ``--engine batch`` for a scenario that the batch engine does not run.
     PostprocessError
         A figure failed; the table and the statistics are written.
+    EnginesDisagree
+        The samples run on both engines disagree; the table and the statistics are written.
     Interrupted
         A stop signal; the finished runs are kept, nothing else is written.
     """
@@ -300,6 +312,7 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
     with interrupts.deferred() as stop, contextlib.ExitStack() as stack:
         first = next((s for s in planned.samples if not s.rejected), None)
         specs = [planned.spec(first)] if first else []
+        choice = engines.choose([_resolved(scenario, first.index, first.values)] if first else [], engine)
         backend = stack.enter_context(backend_for(planned.pending, specs, *where))
         stop.raise_if_set()
         kept = table_format if tables else None  # a study without tables fits a folder of either format
@@ -312,11 +325,27 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
         rejected = sum(bool(s.rejected) for s in planned.samples)
         if pending and (cluster or scheduler):
             log(f"{scenario.name}: running on {backend.label}")
+        log(f"{scenario.name}: on the {choice.name} engine ({choice.why})")
         log(f"{scenario.name}: {len(planned.samples)} samples ({table.sampling}, seed {planned.seed}, "
             f"{len(table.keys)} keys), {len(planned.samples) - len(pending) - rejected} already finished, "
             f"{rejected} rejected, {len(pending)} to run")
-        done = run_all((planned.spec(s) for s in pending), backend, scenario.name, stop, len(pending), tolerate=True)
-    return summarize(planned, done, figures)
+        done = run_all((planned.spec(s) for s in pending), backend, scenario.name, stop, len(pending), tolerate=True,
+                       engine=engines.sized(choice.engine, len(pending), jobs, tables))
+        record = _engine_record(planned, choice, crosscheck, fmu_dir)
+    study = summarize(planned, done, figures, record)
+    agreement.require(record.get("crosscheck", {"runs": []}), scenario.name)
+    return study
+
+
+def _engine_record(planned, choice, count, fmu_dir):
+    """What ``montecarlo.json`` says of the engine: which, why, and (batch) the samples run on both engines."""
+    record = dict(name=choice.name, why=choice.why)
+    if choice.name == "batch":
+        ran = [s for s in planned.samples if not s.rejected]
+        picked = [ran[k] for k in agreement.chosen([s.name for s in ran], count)]
+        record["crosscheck"] = agreement.compare([_resolved(planned.scenario, s.index, s.values) for s in picked],
+                                                 fmu_dir)
+    return record
 
 
 def _outcome(status):
@@ -325,7 +354,7 @@ def _outcome(status):
     return next((o for o in ("diverged", "failed", "rejected") if status.startswith(o)), "failed")
 
 
-def summarize(planned, results, figures=None):
+def summarize(planned, results, figures=None, engine=None):
     """Write ``montecarlo.csv``, ``montecarlo.json`` and the figures of a study (atomically).
 
     Parameters
@@ -336,6 +365,8 @@ def summarize(planned, results, figures=None):
     figures : Figures, optional
         Draws the histograms and scatter plots
         (:meth:`orchestrator.presentation.figures.Figures.montecarlo`); None draws none.
+    engine : dict, optional
+        The engine's record (which, why, the cross-check), into ``montecarlo.json`` as ``engine``.
 
     Returns
     -------
@@ -360,6 +391,8 @@ def summarize(planned, results, figures=None):
     out_dir = Path(planned.planner.out_dir)
     atomic_write(out_dir / TABLE, lambda h: table.to_csv(h, index=False))
     stats = statistics(table, planned.scenario.montecarlo, planned.seed)
+    if engine is not None:
+        stats["engine"] = engine
     failed = figures.montecarlo(planned.scenario, table, out_dir) if figures is not None else {}
     if failed:
         stats["figures_failed"] = failed

@@ -14,18 +14,20 @@ default, or a Dask cluster) with a progress bar.
 """
 import contextlib
 import dataclasses
+import json
 from pathlib import Path
 
 import pandas as pd
 
 from ..cosim import interrupts
 from ..cosim.resolve import resolve
-from ..cosim.results import check_format
+from ..cosim.results import check_format, strict_json
 from ..cosim.scenario import expand, validate
+from ..execution import agreement, engines
 from ..execution.execute import backend_for, prepare, run_all
 from ..execution.runspecs import Planner
 from ..storage import atomic_write
-from .folders import claim_folder, figure_file
+from .folders import ENGINE, claim_folder, figure_file
 
 @dataclasses.dataclass(frozen=True)
 class Plan:
@@ -83,7 +85,7 @@ def plan(scenario, out_dir, fmu_dir="build/fmus", table_format="csv"):
     planner = Planner(out_dir, fmu_dir, table_format=table_format)
     specs, finished = [], {}
     for values, resolved in points:
-        spec = planner.spec(resolved, values)
+        spec = planner.spec(resolved.scenario, values)
         specs.append(spec)
         done = planner.finished(resolved, spec)
         if done:
@@ -131,7 +133,8 @@ def summarize(scenario, plan_result, results, figures=None):
 
 
 def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executor=None, replace=False,
-          cluster=None, scheduler=None, table_format="csv", figures=None):
+          cluster=None, scheduler=None, table_format="csv", figures=None, engine="auto",
+          crosscheck=agreement.DEFAULT_RUNS):
     """Run every point of a scenario's sweep, skipping finished ones; write ``summary.csv``.
 
     Parameters
@@ -158,6 +161,11 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
         The format of each run's table (``summary.csv`` is CSV whatever it is).
     figures : Figures, optional
         Draws the sweep's figure (:func:`summarize`); None draws none.
+    engine : {"auto", "batch", "fmu"}
+        What runs the points (:func:`orchestrator.execution.engines.choose`): ``"auto"`` takes the
+        batch engine where every point allows it. ``engine.json`` says which ran, and why.
+    crosscheck : int
+        On the batch engine, this many points run on both engines too (:mod:`orchestrator.execution.agreement`).
 
     Returns
     -------
@@ -168,9 +176,13 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
     ------
     FlexcosimError
         A scenario, FMU, output-folder or cluster problem, before any run starts; or a run's error.
+    EnginesDisagree
+        The points run on both engines disagree; the summary is written.
     """
     check_format(table_format)
     planned = plan(scenario, out_dir, fmu_dir, table_format)  # pure: a bad value fails here, before anything is written
+    points = [resolve(validate(s.raw, s.source)) for s in planned.specs]
+    choice = engines.choose(points, engine)
     where = (jobs, cluster, scheduler, executor)
     with interrupts.deferred() as stop, contextlib.ExitStack() as stack:
         backend = stack.enter_context(backend_for(planned.pending, planned.specs, *where))
@@ -183,7 +195,15 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
         pending = planned.pending
         if pending and (cluster or scheduler):
             log(f"{scenario.name}: running on {backend.label}")
+        log(f"{scenario.name}: on the {choice.name} engine ({choice.why})")
         log(f"{scenario.name}: {len(planned.specs)} runs, {len(planned.finished)} already finished, "
             f"{len(pending)} to run")
-        done = run_all(pending, backend, scenario.name, stop)
-    return summarize(scenario, planned, done, figures)
+        done = run_all(pending, backend, scenario.name, stop, engine=engines.sized(choice.engine, len(pending), jobs))
+        record = dict(name=choice.name, why=choice.why)
+        if choice.name == "batch":
+            record["crosscheck"] = agreement.compare([points[k] for k in agreement.chosen(points, crosscheck)],
+                                                     fmu_dir)
+    summary = summarize(scenario, planned, done, figures)
+    atomic_write(Path(planned.out_dir) / ENGINE, lambda h: json.dump(strict_json(record), h, indent=2))
+    agreement.require(record.get("crosscheck", {"runs": []}), scenario.name)
+    return summary
