@@ -74,7 +74,7 @@ def override(scenario, values):
     return changed
 
 
-def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", table_format="csv"):
+def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", table_format="csv", engine="fmu"):
     """Run one scenario as a co-simulation.
 
     Parameters
@@ -91,6 +91,8 @@ def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", tab
         Their format: ``<name>_positions.<figure_format>``, ``<name>_control.<figure_format>``.
     table_format : {"csv", "parquet"}
         The table's file in ``out``: ``<name>.csv``, or ``<name>.parquet`` (pyarrow, units in its metadata).
+    engine : {"fmu", "batch"}
+        The FMU co-simulation, or the batch engine (the same table, for comparison).
 
     Returns
     -------
@@ -110,16 +112,27 @@ def run(scenario, out=None, fmu_dir=None, figures=True, figure_format="png", tab
 
     resolved = resolve(scenario)
     fmu_dir = _fmu_dir(fmu_dir)
+    simulator = runs.simulate
+    if engine == "batch":
+        from .batch.runs import simulate_one as simulator
+        from .cosim.resolve import with_own_models
+
+        resolved = with_own_models(resolved)
+    elif engine != "fmu":
+        from .errors import FlexcosimError
+
+        raise FlexcosimError(f"engine {engine!r}: expected fmu or batch")
     if out is not None:
         drawer = Figures(figure_format) if figures else None
-        return runs.run(resolved, out, fmu_dir, drawer, table_format)[0]
+        return runs.run(resolved, out, fmu_dir, drawer, table_format, simulator)[0]
     with interrupts.deferred() as stop:  # Ctrl-C between samples
-        res = runs.simulate(resolved, fmu_dir, stop)
+        res = simulator(resolved, fmu_dir, stop)
     res.info["metrics"] = metrics.compute(res, res.info["q_ref"], resolved.controller_model)
     return res
 
 
-def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, table_format="csv"):
+def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, table_format="csv", engine="auto",
+          crosscheck=3):
     """Run every point of a scenario's ``[sweep]``, resuming finished runs.
 
     Parameters
@@ -139,6 +152,11 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, 
         Run on the Dask cluster whose scheduler is at this address, e.g. ``"tcp://10.0.0.5:8786"``.
     table_format : {"csv", "parquet"}
         Each run's table: ``<run>.csv`` or ``<run>.parquet``.
+    engine : {"auto", "batch", "fmu"}
+        What runs them: the batch engine, the FMU co-simulation, or the batch engine wherever it runs
+        the scenario (``engine.json`` in ``out`` says which ran, and why).
+    crosscheck : int
+        On the batch engine, this many runs also run on the FMUs and are compared.
 
     Returns
     -------
@@ -155,7 +173,7 @@ def sweep(scenario, out, fmu_dir=None, jobs=None, cluster=None, scheduler=None, 
 
     return sweeps.sweep(scenario, out, _fmu_dir(fmu_dir), _jobs(jobs, cluster, scheduler),
                         log=lambda line: None, cluster=cluster, scheduler=scheduler, table_format=table_format,
-                        figures=Figures())
+                        figures=Figures(), engine=engine, crosscheck=crosscheck)
 
 
 def _jobs(jobs, cluster, scheduler):
@@ -163,7 +181,7 @@ def _jobs(jobs, cluster, scheduler):
 
 
 def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, cluster=None, scheduler=None,
-               tables=False, table_format="csv"):
+               tables=False, table_format="csv", engine="auto", crosscheck=3):
     """Sample a scenario's ``[montecarlo]`` distributions and run every sample, resuming finished ones.
 
     Parameters
@@ -183,6 +201,8 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
         Keep each sample's table (``<run>.csv`` or ``<run>.parquet``, see ``table_format``) as well as its metrics.
     table_format : {"csv", "parquet"}
         The tables' format with ``tables``: ``<run>.csv`` or ``<run>.parquet``.
+    engine : {"auto", "batch", "fmu"}, crosscheck : int
+        As for :func:`sweep`; ``statistics["engine"]`` says which ran, and why.
 
     Returns
     -------
@@ -199,7 +219,8 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
 
     return studies.montecarlo(scenario, out, _fmu_dir(fmu_dir), samples, seed,
                               jobs=_jobs(jobs, cluster, scheduler), cluster=cluster, scheduler=scheduler, tables=tables,
-                              log=lambda line: None, table_format=table_format, figures=Figures())
+                              log=lambda line: None, table_format=table_format, figures=Figures(), engine=engine,
+                              crosscheck=crosscheck)
 
 
 def analyze(scenario, scan=True):

@@ -42,6 +42,7 @@ def _list(args):
 
 
 def _run(args):
+    from .cosim.resolve import with_own_models
     from .cosim.runs import run
     from .presentation.figures import Figures
 
@@ -61,7 +62,12 @@ def _run(args):
               f"(flexcosim montecarlo samples it)", file=sys.stderr)
     if args.out == "-":  # the table on stdout, for a pipe; what would be printed goes to stderr
         return _run_to_stdout(resolved, args.fmus)
-    res, m = run(resolved, args.out, args.fmus, figures, table_format=args.format)
+    simulator = None
+    if args.engine == "batch":
+        from .batch.runs import simulate_one as simulator
+
+        resolved = with_own_models(resolved)
+    res, m = run(resolved, args.out, args.fmus, figures, table_format=args.format, simulator=simulator)
     for figure, why in res.info.get("figures_left_out", {}).items():  # record left their columns out
         print(f"flexcosim run: note: {figure} not drawn: {why}", file=sys.stderr)
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> "
@@ -92,8 +98,9 @@ def _run_to_stdout(resolved, fmu_dir):
 
 
 def _where(args):
-    """The keyword arguments that say where runs execute: --jobs, --cluster, --scheduler."""
-    return dict(jobs=args.jobs, cluster=args.cluster, scheduler=args.scheduler)
+    """The keyword arguments that say where and how runs execute: --jobs, --cluster, --scheduler, --engine."""
+    return dict(jobs=args.jobs, cluster=args.cluster, scheduler=args.scheduler, engine=args.engine,
+                crosscheck=args.crosscheck)
 
 
 def _sweep(args):
@@ -186,6 +193,12 @@ def _where_arguments(p):
                        help="run on the Dask cluster of the scheduler at ADDRESS, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--replace", action="store_true",
                    help="replace the runs of another sweep or study in --out instead of refusing")
+    p.add_argument("--engine", choices=("auto", "batch", "fmu"), default="auto",
+                   help="what runs them: the batch engine (the FMUs' equations compiled, many runs at once), "
+                        "the FMU co-simulation, or auto (default): the batch engine wherever it runs the scenario")
+    p.add_argument("--crosscheck", type=int, default=3, metavar="N",
+                   help="on the batch engine, run N of the runs on both engines and compare them (default: 3; "
+                        "0: none); a difference beyond 1e-8 rad fails the study (exit 5)")
 
 
 def _figure_format(p):
@@ -231,6 +244,8 @@ def make_parser():
                 out="out")
     _figure_format(p)
     _table_format(p, "the table")
+    p.add_argument("--engine", choices=("fmu", "batch"), default="fmu",
+                   help="the FMU co-simulation (default), or the batch engine, for comparison")
     p = command("plot", _plot, "plot columns of a result table against time, one panel per unit")
     p.add_argument("result", help="a result <name>.csv or <name>.parquet (with its <name>.json and "
                    "<name>.units.json)")
@@ -275,6 +290,7 @@ def main(argv=None):
     if unknown:  # argparse would report them with the top-level usage, which lists no option of the command
         parser.commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     from .errors import FlexcosimError, PostprocessError, WorkerLost
+    from .execution.agreement import EnginesDisagree
 
     if getattr(args, "fmus", "") is None:
         from .fmu.build import default_fmu_dir, in_checkout
@@ -292,6 +308,9 @@ def main(argv=None):
     except WorkerLost as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 4
+    except EnginesDisagree as error:
+        print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
+        return 5
     except FlexcosimError as error:
         print(f"flexcosim {args.command}: error: {error}", file=sys.stderr)
         return 2

@@ -19,8 +19,11 @@ each FMU's glue does around them, call by call:
 A run ends at the first check that fails (as the master's), or at a step
 that raises (the FMU would refuse it; the master ends the run there).
 """
+import hashlib
 import inspect
 import math
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -232,11 +235,13 @@ def _run(r, ops, refs, floats, n_slots, roles, rad, fault, limits, plant_P, plan
     status[r] = COMPLETED
 
 
-@numba.njit(parallel=True, cache=True)
 def run(ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, plant_tol, plant_x0, plant_mode0,
         law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row, status, values, stopped,
         checked, inputs):
-    """Run every run of a batch through one schedule, in parallel over the runs.
+    """Run every run of a batch through one schedule, one after the other.
+
+    A study runs its chunks of runs in parallel, one worker process each (the executor's): a loop
+    compiled for threads (numba's ``parallel``) would take twice as long to compile, for nothing.
 
     Parameters
     ----------
@@ -270,7 +275,7 @@ def run(ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, 
         (:data:`orchestrator.batch.metrics.NAMES`); the operation and the component it stopped at, and
         the rows recorded; the outputs of the check that failed, and that component's inputs.
     """
-    for r in numba.prange(len(plant_P)):
+    for r in range(len(plant_P)):
         _guarded(r, ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, plant_P, plant_tol, plant_x0,
                  plant_mode0, law, law_P, n_states, encoder_P, encoder_words, kept_at, state_at, table, table_row,
                  status, values, stopped, checked, inputs)
@@ -298,3 +303,35 @@ def _guarded(r, ops, refs, floats, n_slots, n_rows, roles, rad, fault, limits, p
     if n > 0:
         metrics.compute(times, kept, n, kept_at >= 0, (L.q_ref1, L.q_ref2), status[r] != COMPLETED, finite[0],
                         values[r], np.empty(n))
+
+
+def sources_digest():
+    """The SHA-256 of every source the loop compiles: this module's and those of :data:`MODULES`.
+
+    numba's cache knows a compiled function by its own file alone; the loop is cached under this
+    digest instead, so that a change to any equation compiles it anew.
+
+    Returns
+    -------
+    str
+    """
+    digest = hashlib.sha256(f"{sys.version}\nnumba {numba.__version__}\n".encode())
+    for module in (sys.modules[__name__], *MODULES):
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _compiled():
+    """:func:`run`, compiled and cached in ``<cache>/batch/<sources_digest>`` (:func:`orchestrator.storage.cache_dir`)."""
+    from ..storage import cache_dir
+
+    before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(cache_dir() / "batch" / sources_digest())
+    try:
+        return numba.njit(cache=True)(run)
+    finally:
+        numba.config.CACHE_DIR = before
+
+
+#: The compiled loop (its docstring and arguments are :func:`run`'s).
+compiled = _compiled()

@@ -24,6 +24,7 @@ from fmus.sensor import encoder
 
 from .. import registry
 from ..cosim.results import Results
+from ..errors import FlexcosimError
 from ..fmu.bundle import source_digest
 from . import metrics, records, schedule, streams
 from .support import refusal
@@ -165,7 +166,7 @@ def simulate(runs, tables=()):
     status, values = np.zeros(n, dtype=np.int64), np.full((n, len(metrics.NAMES)), np.nan)
     stopped = np.zeros((n, 3), dtype=np.int64)
     checked, inputs = np.zeros((n, rad.shape[1])), np.zeros((n, 8))
-    kernel.run(trace.ops, trace.refs, trace.floats, trace.slots, trace.rows, roles, rad, fault, limits, plants,
+    kernel.compiled(trace.ops, trace.refs, trace.floats, trace.slots, trace.rows, roles, rad, fault, limits, plants,
                tolerances, x0, mode0, law_code, laws, len(law_model.states), encoders, words, kept_at, state_at,
                table, table_row, status, values, stopped, checked, inputs)
     wall = (time.perf_counter() - started) / n
@@ -223,3 +224,34 @@ def _provenance(resolved):
         parameters[name] = {field: getattr(group, field) for group in component.groups.values()
                             for field in group.__dataclass_fields__}
     return dict(versions=_versions(), models=models, parameters=parameters, resolved_scenario=scenario.raw)
+
+
+def simulate_one(resolved, fmu_dir=None, stop=None):
+    """One run on the batch engine, its table kept: what :func:`orchestrator.cosim.runs.simulate` gives.
+
+    Parameters
+    ----------
+    resolved : Resolved
+    fmu_dir : path-like, optional
+        Unused: the batch engine runs no FMU file.
+    stop : StopRequest, optional
+        Looked at when the run is done (the compiled loop runs a whole run at once).
+
+    Returns
+    -------
+    Results
+
+    Raises
+    ------
+    FlexcosimError
+        The batch engine does not run the scenario (the message says why).
+    Interrupted
+        A stop signal arrived during the run.
+    """
+    why = refusal(resolved)
+    if why:
+        raise FlexcosimError(f"{resolved.scenario.source}: --engine batch: {why}; run it with --engine fmu")
+    [res] = simulate([resolved], tables=[0])
+    if stop:
+        stop.raise_if_set()
+    return res

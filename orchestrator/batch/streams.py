@@ -88,8 +88,9 @@ def _word(mt):
             y = (mt[k] & _UPPER) | (mt[(k + 1) % N] & _LOWER)
             mt[k] = mt[(k + M) % N] ^ (y >> _U(1)) ^ (_MATRIX_A if y & _U(1) else _U(0))
         mt[_INDEX] = _U(0)
-    y = mt[mt[_INDEX]]
-    mt[_INDEX] += _U(1)
+    index = int(mt[_INDEX])
+    y = mt[index]
+    mt[_INDEX] = _U(index + 1)
     y ^= y >> _U(11)
     y ^= (y << _U(7)) & _U(0x9D2C5680)
     y ^= (y << _U(15)) & _U(0xEFC60000)

@@ -175,7 +175,7 @@ def save(res, out_dir, key, failures=None, table=True, table_format="csv"):
         raise _failed(res.name, out_dir, failures)
 
 
-def run(resolved, out_dir, fmu_dir="build/fmus", figures=None, table_format="csv"):
+def run(resolved, out_dir, fmu_dir="build/fmus", figures=None, table_format="csv", simulator=None):
     """Run one scenario end to end: the co-simulation, its files, its metrics and figures.
 
     The table and the JSON are written as soon as the simulation ends, so that a
@@ -197,6 +197,9 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=None, table_format="csv
         None draws none.
     table_format : {"csv", "parquet"}
         The table's format: ``<name>.csv`` or ``<name>.parquet`` (:func:`orchestrator.cosim.results.write`).
+    simulator : callable, optional
+        ``simulator(resolved, fmu_dir, stop) -> Results`` in place of :func:`simulate` (the batch
+        engine's, :func:`orchestrator.batch.runs.simulate_one`).
 
     Returns
     -------
@@ -220,7 +223,7 @@ def run(resolved, out_dir, fmu_dir="build/fmus", figures=None, table_format="csv
     # the whole run, post-processing included, completes or stops between samples: no half-written set
     with interrupts.deferred() as stop:
         try:
-            res = simulate(resolved, fmu_dir, stop)
+            res = (simulator or simulate)(resolved, fmu_dir, stop)
         except BaseException:
             if created and not any(out_dir.iterdir()):
                 out_dir.rmdir()  # bad input leaves no trace

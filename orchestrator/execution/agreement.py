@@ -74,10 +74,9 @@ def compare(points, fmu_dir, plant="plant"):
         plant and every row), both ``status`` es and ``agree``; ``largest_difference_rad`` over all;
         ``tolerance_rad``; ``agree``.
     """
-    batch = batch_runs.simulate(points, tables=range(len(points))) if points else []
     checked = []
-    for resolved, b in zip(points, batch):
-        f = runs.simulate(resolved, fmu_dir)
+    for resolved in points:
+        b, f = batch_runs.simulate_one(resolved), runs.simulate(resolved, fmu_dir)
         columns = _angles(f.table, plant)
         same_rows = len(f.table) == len(b.table)
         difference = (float(np.max(np.abs(f.table[columns].to_numpy() - b.table[columns].to_numpy())))
