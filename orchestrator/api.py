@@ -201,8 +201,10 @@ def montecarlo(scenario, out, samples=None, seed=None, fmu_dir=None, jobs=None, 
         Keep each sample's table (``<run>.csv`` or ``<run>.parquet``, see ``table_format``) as well as its metrics.
     table_format : {"csv", "parquet"}
         The tables' format with ``tables``: ``<run>.csv`` or ``<run>.parquet``.
-    engine : {"auto", "batch", "fmu"}, crosscheck : int
+    engine : {"auto", "batch", "fmu"}
         As for :func:`sweep`; ``statistics["engine"]`` says which ran, and why.
+    crosscheck : int
+        As for :func:`sweep`; ``statistics["engine"]["crosscheck"]`` holds the comparison.
 
     Returns
     -------

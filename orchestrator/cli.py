@@ -289,8 +289,7 @@ def main(argv=None):
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # argparse would report them with the top-level usage, which lists no option of the command
         parser.commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
-    from .errors import FlexcosimError, PostprocessError, WorkerLost
-    from .execution.agreement import EnginesDisagree
+    from .errors import EnginesDisagree, FlexcosimError, PostprocessError, WorkerLost
 
     if getattr(args, "fmus", "") is None:
         from .fmu.build import default_fmu_dir, in_checkout

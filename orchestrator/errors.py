@@ -13,6 +13,10 @@ class WorkerLost(FlexcosimError):
     """A worker process died under a run (killed, or out of memory); the runs finished before it are kept."""
 
 
+class EnginesDisagree(FlexcosimError):
+    """The batch engine and the FMU co-simulation gave different runs (the message names them)."""
+
+
 class ScenarioError(FlexcosimError):
     """One or more problems in a scenario; ``problems`` lists them."""
 

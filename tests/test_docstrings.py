@@ -21,7 +21,10 @@ API_MODULES = [
     "orchestrator.analysis.reference", "orchestrator.analysis.loop",
     "orchestrator.cosim.runs", "orchestrator.cosim.metrics", "orchestrator.fmu.description", "orchestrator.storage",
     "orchestrator.execution.runspecs", "orchestrator.execution.execute", "orchestrator.execution.executors",
-    "orchestrator.execution.worker", "orchestrator.execution.engines",
+    "orchestrator.execution.worker", "orchestrator.execution.engines", "orchestrator.execution.batch_worker",
+    "orchestrator.execution.agreement",
+    "orchestrator.batch.schedule", "orchestrator.batch.kernel", "orchestrator.batch.records", "orchestrator.batch.streams",
+    "orchestrator.batch.metrics", "orchestrator.batch.runs", "orchestrator.batch.support",
     "orchestrator.studies.sweeps", "orchestrator.studies.folders", "orchestrator.studies.step_study",
     "orchestrator.studies.paper", "orchestrator.studies.hardware", "orchestrator.studies.sampling",
     "orchestrator.studies.montecarlo", "orchestrator.studies.statistics",
@@ -65,7 +68,7 @@ def problems_of(function):
         else:
             block = doc.split("Parameters", 1)[1]
             found += [f"parameter {p!r} undocumented" for p in params
-                      if not re.search(rf"^\s*(\w+\s*,\s*)*{p}\b(\s*,\s*\w+)*\s*(:|$)", block, flags=re.M)]
+                      if not re.search(rf"^\s*(\w+\s*,\s*)*\**{p}\b(\s*,\s*\w+)*\s*(:|$)", block, flags=re.M)]
     statements = list(_own_statements(node))
     if any(isinstance(s, ast.Return) and s.value is not None and not (
             isinstance(s.value, ast.Constant) and s.value.value is None) for s in statements):

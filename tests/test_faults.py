@@ -157,8 +157,8 @@ def test_a_rerun_with_other_settings_is_refused_or_replaces(tmp_path, fmu_dir, c
     assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
     log = []
     summary = sweeps.sweep(other, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
-    # its two runs (CSV, JSON, units), summary.csv and t_metrics.png; sweep.json is rewritten
-    assert log[0] == f"t: replaced 8 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    # its two runs (CSV, JSON, units), summary.csv, engine.json and t_metrics.png; sweep.json is rewritten
+    assert log[0] == f"t: replaced 9 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
     assert len(summary) == 2
     assert {json.loads(p.read_text())["delay_steps"] for p in out.glob("t-[0-9][0-9][0-9].json")} == {1}
 
@@ -200,7 +200,7 @@ def test_a_rerun_in_the_other_table_format_is_refused_or_replaces(tmp_path, fmu_
         sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet")
     assert sorted(p.name for p in out.iterdir()) == before  # nothing touched
     sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, table_format="parquet", replace=True)
-    assert log[-2] == f"t: replaced 8 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    assert log[-3] == f"t: replaced 9 files of sweep 't' in {out}" and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
     assert not list(out.glob("t-*.csv")) and len(list(out.glob("t-*.parquet"))) == 2
     assert json.loads((out / "sweep.json").read_text())["format"] == "parquet"
 
@@ -517,4 +517,4 @@ def test_a_damaged_sweep_json_is_refused_and_replace_removes_the_runs(tmp_path, 
         sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=lambda line: None)
     log = []
     sweeps.sweep(study, out, fmu_dir, executor=THREADS, log=log.append, replace=True)
-    assert log[0].startswith("t: replaced 7 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"
+    assert log[0].startswith("t: replaced 8 files") and log[-1] == "t: 2 runs, 0 already finished, 2 to run"

@@ -12,6 +12,7 @@ import math
 import os
 import queue
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -26,6 +27,8 @@ from conftest import scenario
 from fmus import faults
 from fmus.plant import flexjoint
 from orchestrator.cosim.instance import FmuInstance
+from orchestrator.fmu.build import build_all
+from orchestrator.fmu.bundle import default_sources
 from orchestrator.registry import MODELS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -493,12 +496,28 @@ _OVERFLOW = """
 """
 
 
-def test_outputs_that_overflow_are_read_as_defined_values(fmu_file):
+@pytest.fixture
+def raising_pipbc(fmi, tmp_path):
+    """PiPbc built from sources whose H_c squares with ``** 2``, which raises OverflowError beyond 1e154.
+
+    The shipped equations square by products (an overflow gives inf, as the plant's H does), so no
+    output of theirs raises; this build is how a test makes one output group fail."""
+    sources = tmp_path / "sources" / "fmus"
+    shutil.copytree(default_sources(), sources, ignore=shutil.ignore_patterns("__pycache__"))
+    law = sources / "controller" / "pi_pbc.py"
+    text = law.read_text()
+    products = "0.5 * (K_I1 * (e1 * e1) + K_I2 * (e2 * e2))"
+    assert products in text
+    law.write_text(text.replace(products, "0.5 * (K_I1 * e1 ** 2 + K_I2 * e2 ** 2)"))
+    return build_all(tmp_path / "built", source_dir=sources, fmi=fmi, models=["PiPbc"])["PiPbc"]
+
+
+def test_outputs_that_overflow_are_read_as_defined_values(fmu_file, raising_pipbc):
     """getReal of every output after an init whose H overflows (q_l1_0 = 1e308) returns, without fmi2Fatal:
     H = inf, with a warning (fmi2Warning the first time it is seen); a controller output that cannot be
     computed is NaN, with an error (fmi2Error), and the outputs computed apart from it keep their values;
     an unknown value reference likewise. Each is logged."""
-    done = run_isolated(_OVERFLOW, fmu_file("FlexJointPlant"), fmu_file("PiPbc"))
+    done = run_isolated(_OVERFLOW, fmu_file("FlexJointPlant"), raising_pipbc)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])
     plant, ctrl, messages = result["plant"], result["ctrl"], result["messages"]

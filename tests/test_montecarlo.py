@@ -195,13 +195,14 @@ def test_a_failed_run_is_counted_apart_and_run_again(tmp_path, fmu_dir, monkeypa
     with monkeypatch.context() as patch:
         patch.setattr(metrics, "compute", broken)  # the runs go on a thread of this process: they see it
         failed = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS,
-                               log=lambda line: None)
+                               log=lambda line: None, engine="fmu")
     assert failed.statistics["counts"] == dict(completed=0, diverged=0, failed=2, rejected=0)
     assert (failed.table["status"] == "failed: metrics: KeyError: 'plant.q_l1'").all()
     assert failed.statistics["converging"] == dict(probability=None, converging=0, of=0)
     assert not list(out.glob("t-*.json"))  # nothing kept: the next run tries them again
     log = []
-    again = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS, log=log.append)
+    again = mc.montecarlo(study(tmp_path, table), out, fmu_dir, samples=2, seed=1, executor=THREADS, log=log.append,
+                          engine="fmu")
     assert log[-1].endswith("0 already finished, 0 rejected, 2 to run")
     assert again.statistics["counts"]["completed"] == 2
 

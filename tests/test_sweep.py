@@ -58,7 +58,7 @@ def test_sweep_runs_the_product_and_resumes(tmp_path, fmu_dir):
 
 def test_execute_on_threads_gives_the_process_pool_summary(tmp_path, fmu_dir):
     study = validate(swept(**{"controller.parameters.observer_method": ["euler"]}), "sweep.toml")
-    processes = sweeps.sweep(study, tmp_path / "processes", fmu_dir, jobs=2, log=lambda _: None)
+    processes = sweeps.sweep(study, tmp_path / "processes", fmu_dir, jobs=2, log=lambda _: None, engine="fmu")
     planned = sweeps.plan(study, tmp_path / "threads", fmu_dir)
     sweeps.claim_folder(study, tmp_path / "threads")
     seen = []
@@ -67,7 +67,7 @@ def test_execute_on_threads_gives_the_process_pool_summary(tmp_path, fmu_dir):
     assert sorted(name for name, _, _ in results) == ["t-000", "t-001"] and seen == results
     threads = sweeps.summarize(study, planned, results)
     pd.testing.assert_frame_equal(threads, processes)
-    assert files(tmp_path / "threads") == files(tmp_path / "processes")
+    assert files(tmp_path / "threads") == [f for f in files(tmp_path / "processes") if f != Path("engine.json")]
 
 
 def test_plan_is_pure_and_gives_absolute_paths(tmp_path, monkeypatch, fmu_dir):

@@ -23,6 +23,7 @@ from fmus.plant import flexjoint
 from fmus.sensor import encoder
 
 from .. import registry
+from ..cosim.resolve import with_own_models
 from ..cosim.results import Results
 from ..errors import FlexcosimError
 from ..fmu.bundle import source_digest
@@ -248,6 +249,7 @@ def simulate_one(resolved, fmu_dir=None, stop=None):
     Interrupted
         A stop signal arrived during the run.
     """
+    resolved = with_own_models(resolved)  # e.g. an SSP archive's FMUs, built from these sources
     why = refusal(resolved)
     if why:
         raise FlexcosimError(f"{resolved.scenario.source}: --engine batch: {why}; run it with --engine fmu")

@@ -17,16 +17,12 @@ from fmus.signals import ANGLES
 
 from ..batch import runs as batch_runs
 from ..cosim import runs
-from ..errors import FlexcosimError
+from ..errors import EnginesDisagree
 
 #: Runs of a study that are run both ways, by default.
 DEFAULT_RUNS = 3
 #: The largest difference of a plant angle [rad] that counts as agreement.
 TOLERANCE = 1e-8
-
-
-class EnginesDisagree(FlexcosimError):
-    """The batch engine and the FMU co-simulation gave different runs (the message names them)."""
 
 
 def chosen(names, count):
