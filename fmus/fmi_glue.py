@@ -61,15 +61,17 @@ from . import faults
 from . import fmi_backend as fmi
 from . import runtime_state, units
 from .controller import interface
-from .numerics import euler_step, rk4_integrate
+from .numerics import Tolerances, euler_step, rk4_integrate
 from .signals import checked_feedthrough
 
 Causality, Status = fmi.Causality, fmi.Status
 
 #: Interrupts caught by the static state (de)serializers, which have no instance: the next doStep reports them.
 _STATIC_INTERRUPTS = []
-#: The experiment a tool runs by default: the paper's, 20 s in steps of 1 ms.
-DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001"}
+#: The experiment a tool runs by default: the paper's, 20 s in steps of 1 ms, at the plant integrator's
+#: relative tolerance (a strict checker warns on a DefaultExperiment without one).
+DEFAULT_EXPERIMENT = {"startTime": "0.0", "stopTime": "20.0", "stepSize": "0.001",
+                      "tolerance": repr(Tolerances().rtol)}
 #: Set by the builder (orchestrator/fmu/build.py) for the run that writes the model description: the
 #: model's ``version`` (flexcosim's version) and its GUID / instantiationToken (from the sources' digest).
 VERSION_VARIABLE, TOKEN_VARIABLE = "FLEXCOSIM_MODEL_VERSION", "FLEXCOSIM_INSTANTIATION_TOKEN"

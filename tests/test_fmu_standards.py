@@ -66,11 +66,13 @@ def _descriptions(fmu_paths, fmu3_root):
 
 
 def test_the_default_experiment_is_the_papers(fmu_paths, fmu3_root):
+    from fmus.numerics import Tolerances
+
     for fmi, model, root in _descriptions(fmu_paths, fmu3_root):
         experiment = root.find("DefaultExperiment")
         assert experiment is not None, (fmi, model)
         assert {k: float(v) for k, v in experiment.attrib.items()} == {
-            "startTime": 0.0, "stopTime": 20.0, "stepSize": 0.001}, (fmi, model)
+            "startTime": 0.0, "stopTime": 20.0, "stepSize": 0.001, "tolerance": Tolerances().rtol}, (fmi, model)
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
