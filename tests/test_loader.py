@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from helpers import c_host
 from orchestrator.fmu import binary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,7 +252,7 @@ def test_a_c_host_runs_two_fmus_without_preloading_and_each_message_reaches_its_
                                                  "string=observer_method=100% %s%n"])
     assert done.returncode == 0 and "done" in done.stdout, done.stdout + done.stderr
     assert [m for m in messages if "loaded from" in m[2]] == [
-        (1, 0, f"Python for this process loaded from {binary.libpython_record()[0][0]}")]
+        (1, 0, f"Python for this process loaded from {binary.libpython_record()[0][0]}, home {binary.python_home()}")]
     plant_errors = [m for m in messages if m[1] == 3 and "a1*a2" in m[2]]
     assert plant_errors and all(m[0] == 1 for m in plant_errors)  # the plant's logger, and only it
     ctrl_errors = [m for m in messages if m[1] == 3 and "observer_method" in m[2]]
@@ -290,7 +291,7 @@ def test_flexcosim_libpython_chooses_another_python(tmp_path, fmu_paths, probe, 
     messages, statuses, done = run_probe(probe, [f"fmu={plant}", "real=q_l1_0=0.2"],
                                          env=c_host_env(**{binary.LIBPYTHON_ENV: str(library)}))
     assert done.returncode == 0, done.stdout + done.stderr
-    assert (1, 0, f"Python for this process loaded from {library}") in messages
+    assert (1, 0, f"Python for this process loaded from {library}, home {library.parent.parent}") in messages
     assert statuses == {(1, "set q_l1_0"): 0, (1, "exitInitializationMode"): 0, (1, "doStep"): 0}
 
 
@@ -310,7 +311,7 @@ def test_without_libpython_the_loader_says_what_it_tried(tmp_path, fmu_paths, pr
     for part in ["cannot load a Python shared library", "$FLEXCOSIM_LIBPYTHON (not set)",
                  "the build's /nonexistent/lib/libpython3.99.so.1.0 (no such file here)",
                  "libpython3.99.so.1.0 libpython3.99.so libpython3.98.so.1.0 libpython3.98.so",
-                 "/usr/local/lib", "apt install libpython3.99", "set FLEXCOSIM_LIBPYTHON"]:
+                 "/usr/local/lib", "apt install libpython3.99", "set FLEXCOSIM_LIBPYTHON", "FLEXCOSIM_PYTHONHOME"]:
         assert part in text, text
     wrong = tmp_path / "libpython3.99.so"
     wrong.write_text("not a library\n" * 100)
@@ -324,7 +325,80 @@ def test_without_libpython_the_loader_says_what_it_tried(tmp_path, fmu_paths, pr
     (conda / "lib" / "libpython3.98.so.1.0").symlink_to(library)
     messages, statuses, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(CONDA_PREFIX=str(conda)))
     assert done.returncode == 0 and statuses[(1, "doStep")] == 0, done.stdout + done.stderr
-    assert (1, 0, f"Python for this process loaded from {conda}/lib/libpython3.98.so.1.0") in messages
+    assert (1, 0, f"Python for this process loaded from {conda}/lib/libpython3.98.so.1.0, "
+                  f"home {sys.base_prefix}") in messages  # the installation the link leads to
+
+
+@needs_cc
+def test_a_libpython_without_its_standard_library_is_passed_over_and_a_home_can_be_given(tmp_path, fmu_paths, probe,
+                                                                                         monkeypatch):
+    """A copy of this Python's libpython in a folder of its own has no standard library above it: the loader
+    says so and does not start it (that would end in a Fatal Python error); FLEXCOSIM_PYTHONHOME gives it one."""
+    monkeypatch.setattr(binary, "libpython_record", lambda: (["/nonexistent/lib/libpython3.99.so.1.0"], "3.99"))
+    monkeypatch.setattr(binary, "LIBPYTHON_VERSIONS", ("3.98",))
+    loader, reason = binary.compile_loader(2, "pythonfmu 0.7.0", tmp_path)
+    assert reason is None
+    plant = unzipped(fmu_paths["FlexJointPlant"], tmp_path / "plant")
+    shutil.copy(loader, plant / "binaries" / "linux64" / "FlexJointPlant.so")
+    name = sysconfig.get_config_var("INSTSONAME")
+    alone = tmp_path / "a" / "b" / "c" / name
+    alone.parent.mkdir(parents=True)
+    shutil.copy(Path(sysconfig.get_config_var("LIBDIR")) / name, alone)
+    version = sysconfig.get_config_var("VERSION")
+    messages, _, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(**{binary.LIBPYTHON_ENV: str(alone)}))
+    assert done.returncode == 4 and "instantiate 1 failed" in done.stdout, done.stdout + done.stderr
+    assert (f"{alone} (no standard library found: no lib/python{version}/os.py in {alone.parent} "
+            f"{alone.parent.parent} {alone.parent.parent.parent})") in messages[0][2], messages
+    home = {binary.LIBPYTHON_ENV: str(alone), binary.PYTHONHOME_ENV: sys.base_prefix}
+    messages, statuses, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(**home))
+    assert done.returncode == 0 and statuses[(1, "doStep")] == 0, done.stdout + done.stderr
+    assert (1, 0, f"Python for this process loaded from {alone}, home {sys.base_prefix}") in messages
+    wrong = {binary.LIBPYTHON_ENV: str(alone), binary.PYTHONHOME_ENV: str(tmp_path)}
+    messages, _, done = run_probe(probe, [f"fmu={plant}"], env=c_host_env(**wrong))
+    assert done.returncode == 4
+    assert f"{alone} ($FLEXCOSIM_PYTHONHOME={tmp_path} has no lib/python{version}/os.py)" in messages[0][2]
+
+
+def _first_python3(path):
+    """The base prefix of the first ``python3`` on ``path``, or None if there is none."""
+    found = shutil.which("python3", path=path)
+    if found is None:
+        return None
+    done = subprocess.run([found, "-c", "import sys; print(sys.base_prefix)"], capture_output=True, text=True,
+                          env={"PATH": path})
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+MINIMAL_PATH = "/usr/bin:/bin"
+
+
+@pytest.mark.skipif(_first_python3(MINIMAL_PATH) in (None, sys.base_prefix),
+                    reason=f"the first python3 on {MINIMAL_PATH} is the one that builds the FMUs")
+@pytest.mark.parametrize("case", ["env -i", "PYTHONHOME of the other", "libpython preloaded"])
+def test_a_c_host_in_a_minimal_environment_runs_the_builds_python(tmp_path, fmu_paths, cosim, case):
+    """The FMUs are built by this Python, and the first python3 on a minimal PATH is another installation (here,
+    pyenv's 3.11.7 and Debian's 3.11): a C host started under env -i took that one's standard library
+    (before: Fatal ... ModuleNotFoundError: No module named 'math'). Whatever PATH, PYTHONHOME and the current
+    folder say, the loader gives the interpreter the build's home."""
+    from conftest import scenario
+
+    host, dirs, _ = c_host(tmp_path, fmu_paths)
+    env = {"PATH": MINIMAL_PATH}
+    if case == "PYTHONHOME of the other":
+        env["PYTHONHOME"] = _first_python3(MINIMAL_PATH)
+    if case == "libpython preloaded":  # loaded by the host, not started: the loader gives it its home too
+        env["LD_PRELOAD"] = binary.libpython_record()[0][0]
+    here = tmp_path / "cwd"  # a folder that looks like an installation of this version
+    (here / "lib" / f"python{sysconfig.get_config_var('VERSION')}").mkdir(parents=True)
+    (here / "lib" / f"python{sysconfig.get_config_var('VERSION')}" / "os.py").write_text("raise ImportError\n")
+    done = subprocess.run([str(host), *dirs, "1000", "0.001"], capture_output=True, text=True, env=env, cwd=here,
+                          timeout=120)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    rows = [[float(v) for v in line.split()] for line in done.stdout.splitlines()]
+    ours = cosim(scenario(stop=1.0)).table
+    expected = ours[ours.index % 100 == 0][["plant.q_l1", "plant.q_l2", "plant.q_m1", "plant.q_m2"]].to_numpy()
+    assert len(rows) == len(expected) == 11
+    assert max(abs(a - b) for row, want in zip(rows, expected) for a, b in zip(row[1:], want)) <= 1e-12
 
 
 # -- 3. Python hosts: the host's own Python; each message to its instance; honest statuses ----------------------

@@ -9,7 +9,9 @@ compiler, and :func:`install` puts it into a built FMU as
 ``binaries/<platform>/<model>.so``, with pythonfmu's binary renamed to
 ``<model>_pythonfmu.so`` beside it. The loader finds libpython (the one in
 the process, else the build interpreter's, recorded here, else the usual
-places), loads pythonfmu's binary and forwards every FMI function to it; it
+places), tells the interpreter its home (the build interpreter's installation,
+recorded here, for that one's libpython), loads pythonfmu's binary and
+forwards every FMI function to it; it
 also gives each instance its own logger and returns fmi2Error / fmi3Error for a
 call during which the model logged an error (see the C sources for the
 details).
@@ -38,6 +40,8 @@ RUNTIME_SUFFIX = "_pythonfmu.so"
 LIBPYTHON_VERSIONS = ("3.14", "3.13", "3.12", "3.11", "3.10")
 #: The environment variable that names a libpython for the loader to try first.
 LIBPYTHON_ENV = "FLEXCOSIM_LIBPYTHON"
+#: The environment variable that gives the home (installation prefix) of the libpython the loader takes.
+PYTHONHOME_ENV = "FLEXCOSIM_PYTHONHOME"
 CONFIG_HEADER = "flexcosim_loader_config.h"
 
 
@@ -96,6 +100,20 @@ def libpython_record():
     return paths, version
 
 
+def python_home():
+    """The installation that the interpreter running the build belongs to, as ``PYTHONHOME`` gives one.
+
+    A virtual environment's is the installation it was made from.
+
+    Returns
+    -------
+    str
+        ``sys.base_prefix``, and ``":" + sys.base_exec_prefix`` where that differs.
+    """
+    prefix, exec_prefix = sys.base_prefix, sys.base_exec_prefix
+    return prefix if exec_prefix == prefix else f"{prefix}:{exec_prefix}"
+
+
 def libpython_names(version):
     """The libpython file names the loader asks the dynamic linker for.
 
@@ -124,7 +142,7 @@ def _c_string(text):
 
 
 def config_header(runtime):
-    """The loader's configuration header: the runtime's name and what the build records of libpython.
+    """The loader's configuration header: the runtime's name and what the build records of its Python.
 
     Parameters
     ----------
@@ -142,6 +160,7 @@ def config_header(runtime):
             f"#define FC_RUNTIME {_c_string(runtime)}\n"
             f"#define FC_PYTHON_VERSION {_c_string(version)}\n"
             f"#define FC_RECORDED_LIBPYTHON {listed(paths)}\n"
+            f"#define FC_RECORDED_HOME {_c_string(python_home())}\n"
             f"#define FC_LIBPYTHON_NAMES {listed(libpython_names(version))}\n")
 
 

@@ -249,10 +249,8 @@ FC_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuTyp
         return NULL;
     }
     s->worst = -1;
-    if (fc_python[0] && !fc_python_logged) {
-        fc_python_logged = 1;
-        char text[4300];
-        snprintf(text, sizeof text, "Python for this process loaded from %s", fc_python);
+    char text[8600];
+    if (fc_python_note(text, sizeof text)) {
         fc_logger(s, instanceName, fmi2OK, "logAll", text);
         s->worst = -1;
     }

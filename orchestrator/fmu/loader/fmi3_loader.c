@@ -352,12 +352,8 @@ static fmi3Instance fc_made(fc_instance *s) {
         free(s);
         return NULL;
     }
-    if (fc_python[0] && !fc_python_logged) {
-        fc_python_logged = 1;
-        char text[4300];
-        snprintf(text, sizeof text, "Python for this process loaded from %s", fc_python);
-        fc_log_message(s, fmi3OK, "logAll", text);
-    }
+    char text[8600];
+    if (fc_python_note(text, sizeof text)) fc_log_message(s, fmi3OK, "logAll", text);
     s->worst = -1;
     return s;
 }

@@ -13,6 +13,14 @@
  *     the other versions, newest first) through the dynamic linker's search path; the same names in
  *     $CONDA_PREFIX/lib and the usual directories (FC_DIRS).
  *
+ * A candidate counts only where its standard library is found, and the interpreter is told that home
+ * (Py_SetPythonHome, before pythonfmu's binary starts it): else it would search for its home through the
+ * `python3` on PATH (or take $PYTHONHOME), and in a host started with a minimal PATH take another
+ * installation's standard library of the same version (ModuleNotFoundError: No module named 'math'). The
+ * home is $FLEXCOSIM_PYTHONHOME if set; the build's (FC_RECORDED_HOME) for the build's own libpython; else
+ * the nearest folder above the library that holds lib/python3.X/os.py (or lib64/...), as an installation
+ * lays them out. A libpython the host loaded but has not started is given its home the same way.
+ *
  * If none loads, fmi2Instantiate / fmi3Instantiate* return NULL after logging what was tried.
  *
  * pythonfmu's binary is loaded with RTLD_LOCAL, once per copy of the loader (one per unpacked FMU). Right
@@ -62,6 +70,10 @@ __asm__(".symver dl_iterate_phdr,dl_iterate_phdr@GLIBC_2.2.5");
 #define FC_RECORDED_LIBPYTHON
 #endif
 
+#ifndef FC_RECORDED_HOME
+#define FC_RECORDED_HOME ""
+#endif
+
 static const char *const fc_recorded[] = {FC_RECORDED_LIBPYTHON NULL};
 static const char *const fc_names[] = {FC_LIBPYTHON_NAMES NULL};
 static const char *const fc_dirs[] = {"/usr/local/lib", "/usr/local/lib64", "/usr/lib/x86_64-linux-gnu", "/usr/lib64",
@@ -69,7 +81,9 @@ static const char *const fc_dirs[] = {"/usr/local/lib", "/usr/local/lib64", "/us
 
 static pthread_mutex_t fc_mutex = PTHREAD_MUTEX_INITIALIZER;
 static void *fc_runtime;       /* pythonfmu's binary, once loaded */
-static char fc_python[4200];   /* the libpython this loader loaded, "" if the host had one */
+static char fc_python[4200];   /* the libpython this loader loaded or gave its home, "" if neither */
+static char fc_home[4200];     /* the home it gave that libpython */
+static int fc_python_loaded;   /* fc_python was loaded here, not by the host */
 static int fc_python_logged;   /* fc_python was reported to an instance's logger */
 
 static int fc_bind(void *runtime, char *error, size_t size); /* resolves the FMI functions: each loader */
@@ -107,12 +121,101 @@ static int fc_python_present(void) {
     return 0;
 }
 
+/* Whether `home` (prefix[:exec_prefix]) holds the standard library of Python `version` ("3.11"). */
+static int fc_has_stdlib(const char *home, const char *version) {
+    char path[8400];
+    int prefix = (int)strcspn(home, ":");
+    for (const char *const *lib = (const char *const[]){"lib", "lib64", NULL}; *lib; lib++) {
+        snprintf(path, sizeof path, "%.*s/%s/python%s/os.py", prefix, home, *lib, version);
+        if (access(path, F_OK) == 0) return 1;
+    }
+    return 0;
+}
+
+/* The home of the libpython at `path` (see the top of this file) into `home`; 0 with the reason in `why`. */
+static int fc_home_of(const char *path, char *home, size_t size, char *why, size_t why_size) {
+    char real[4096], version[16] = "";
+    if (!realpath(path, real)) snprintf(real, sizeof real, "%s", path);
+    const char *base = strrchr(real, '/') ? strrchr(real, '/') + 1 : real;
+    if (sscanf(base, "libpython%15[0-9.]", version) == 1)
+        for (size_t n = strlen(version); n && version[n - 1] == '.'; n--) version[n - 1] = 0; /* "3.11.so" */
+    if (!strchr(version, '.')) snprintf(version, sizeof version, "%s", FC_PYTHON_VERSION);
+    const char *chosen = getenv("FLEXCOSIM_PYTHONHOME");
+    if (chosen && chosen[0]) {
+        snprintf(home, size, "%s", chosen);
+        if (fc_has_stdlib(home, version)) return 1;
+        snprintf(why, why_size, "$FLEXCOSIM_PYTHONHOME=%s has no lib/python%s/os.py", chosen, version);
+        return 0;
+    }
+    for (const char *const *p = fc_recorded; *p; p++) {
+        char recorded[4096];
+        if (realpath(*p, recorded) && strcmp(recorded, real) == 0 && fc_has_stdlib(FC_RECORDED_HOME, version)) {
+            snprintf(home, size, "%s", FC_RECORDED_HOME);
+            return 1;
+        }
+    }
+    char folder[4096];
+    snprintf(folder, sizeof folder, "%s", real);
+    snprintf(why, why_size, "no standard library found: no lib/python%s/os.py in", version);
+    for (int up = 0; up < 3; up++) {
+        char *slash = strrchr(folder, '/');
+        if (!slash || slash == folder) break;
+        *slash = 0;
+        if (fc_has_stdlib(folder, version)) {
+            snprintf(home, size, "%s", folder);
+            return 1;
+        }
+        fc_append(why, why_size, " %s", folder);
+    }
+    return 0;
+}
+
+/* Tell the interpreter of the libpython at `path` its home, unless it runs already; 0 with `why` if none. */
+static int fc_give_home(void *library, const char *path, char *why, size_t why_size) {
+    int (*started)(void) = (int (*)(void))dlsym(library, "Py_IsInitialized");
+    if (started && started()) return 1;
+    if (!fc_home_of(path, fc_home, sizeof fc_home, why, why_size)) return 0;
+    wchar_t *(*decode)(const char *, size_t *) = (wchar_t * (*)(const char *, size_t *)) dlsym(library, "Py_DecodeLocale");
+    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(library, "Py_SetPythonHome");
+    wchar_t *home = decode ? decode(fc_home, NULL) : NULL; /* kept: Python reads it until it ends */
+    if (!home || !set_home) {
+        snprintf(why, why_size, "it cannot be told its home %s (no Py_SetPythonHome)", fc_home);
+        return 0;
+    }
+    set_home(home);
+    snprintf(fc_python, sizeof fc_python, "%s", path);
+    return 1;
+}
+
+/* What an instance's logger is told once: which libpython, and its home; 0 if there is nothing (new) to say. */
+static int fc_python_note(char *text, size_t size) {
+    if (!fc_python[0] || fc_python_logged) return 0;
+    fc_python_logged = 1;
+    snprintf(text, size, fc_python_loaded ? "Python for this process loaded from %s, home %s"
+                                          : "Python for this process (%s, loaded by the host) given its home %s",
+             fc_python, fc_home);
+    return 1;
+}
+
+/* The host's libpython, not started yet (loaded by LD_PRELOAD, say): its home, where one is found. */
+static void fc_home_for_present(void) {
+    Dl_info where;
+    void *symbol = dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    char why[FC_ERROR_SIZE / 2];
+    if (symbol && dladdr(symbol, &where) && where.dli_fname) fc_give_home(RTLD_DEFAULT, where.dli_fname, why, sizeof why);
+}
+
 /* dlopen one candidate globally; on failure, add it (with dlerror() if `detail`) to `tried`. */
 static int fc_try(const char *path, int detail, char *tried, size_t size) {
     void *library = dlopen(path, RTLD_NOW | RTLD_GLOBAL);
     if (library && dlsym(library, "Py_IsInitialized")) {
-        snprintf(fc_python, sizeof fc_python, "%s", path);
-        return 1;
+        Dl_info where;
+        const char *file = dladdr(dlsym(library, "Py_IsInitialized"), &where) && where.dli_fname ? where.dli_fname : path;
+        char why[FC_ERROR_SIZE / 2] = "";
+        if (fc_give_home(library, file, why, sizeof why)) return fc_python_loaded = 1;
+        fc_append(tried, size, "%s (%s); ", file, why);
+        dlclose(library);
+        return 0;
     }
     if (library) {
         fc_append(tried, size, "%s (not a libpython: no Py_IsInitialized); ", path);
@@ -160,7 +263,8 @@ static int fc_load_libpython(char *error, size_t size) {
              "cannot load a Python shared library (libpython3.x.so): this FMU runs Python code through %s and the "
              "host process has no Python loaded. Tried: %s. Install Python %s's shared library (Debian, Ubuntu: "
              "apt install libpython%s; any Python 3.10 or newer works), or set FLEXCOSIM_LIBPYTHON to the path of "
-             "a libpython3.x.so.",
+             "a libpython3.x.so, and FLEXCOSIM_PYTHONHOME to its installation (the folder that holds "
+             "lib/python3.x/os.py) if it is not the folder above the library's.",
              FC_RUNTIME, tried, FC_PYTHON_VERSION, FC_PYTHON_VERSION);
     return 0;
 }
@@ -181,7 +285,11 @@ static int fc_load(char *error, size_t size) {
         ok = 1;
         goto done;
     }
-    if (!fc_python_present() && !fc_load_libpython(error, size)) goto done;
+    if (fc_python_present()) {
+        fc_home_for_present();
+    } else if (!fc_load_libpython(error, size)) {
+        goto done;
+    }
     Dl_info self;
     if (!dladdr((void *)fc_load, &self) || !self.dli_fname) {
         snprintf(error, size, "the FMU's loader cannot find its own file (dladdr failed)");
