@@ -67,3 +67,15 @@ def fmu3_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("fmus_root")
     build_all(root / "fmi3", fmi=3)
     return root
+
+
+@pytest.fixture(scope="session")
+def c_fmus(tmp_path_factory):
+    """Model name -> path of the tests' C FMUs (:mod:`c_fmus`), compiled once per session."""
+    import shutil
+
+    import c_fmus
+
+    if shutil.which("gcc") is None or not (c_fmus.headers_dir() / "fmi3Functions.h").is_file():
+        pytest.skip("needs gcc and the FMI headers that fmpy ships")
+    return c_fmus.build_all(tmp_path_factory.mktemp("c_fmus"))
