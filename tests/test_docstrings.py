@@ -16,6 +16,7 @@ API_MODULES = [
     "orchestrator.api", "orchestrator.registry",
     "orchestrator.cosim.scenario", "orchestrator.cosim.resolve", "orchestrator.cosim.system",
     "orchestrator.cosim.instance", "orchestrator.cosim.master", "orchestrator.cosim.results",
+    "orchestrator.cosim.unpacked", "orchestrator.cosim.access", "orchestrator.cosim.columns", "orchestrator.fmu.types",
     "orchestrator.fmu.build", "orchestrator.fmu.bundle", "orchestrator.fmu.catalog", "orchestrator.fmu.binary",
     "orchestrator.analysis.sampled_data", "orchestrator.analysis.sampled_loop", "orchestrator.analysis.linearization",
     "orchestrator.analysis.reference", "orchestrator.analysis.loop",

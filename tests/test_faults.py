@@ -208,7 +208,7 @@ def test_a_rerun_in_the_other_table_format_is_refused_or_replaces(tmp_path, fmu_
 def test_leftovers_of_killed_processes_are_removed_by_the_next_run(tmp_path, fmu_dir):
     import tempfile
 
-    from orchestrator.cosim.instance import remove_dead_unpacked
+    from orchestrator.cosim.unpacked import remove_dead_unpacked
     from orchestrator.studies import sweeps
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)

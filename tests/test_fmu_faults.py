@@ -522,7 +522,7 @@ def test_a_fixed_parameter_set_after_initialisation_is_refused(fmu_paths, model)
     with FmuInstance(fmu_paths[model], f"fixed-{model}") as inst:
         inst.initialize({})
         before = inst.get([name])
-        with pytest.raises(FmuError, match="setReal failed: fmi2SetReal failed with status 3 \\(error\\)"):
+        with pytest.raises(FmuError, match=f"fmi2SetReal of {name} failed: fmi2SetReal failed with status 3 \\(error\\)"):
             inst.set([name], [-3.0])
         assert inst.get([name]) == before
         assert any("after initialisation refused: a fixed parameter" in m and name in m for m in inst.messages)

@@ -471,7 +471,8 @@ def test_the_master_gets_each_message_at_its_own_instance(fmu_paths):
 
     with FmuInstance(fmu_paths["FlexJointPlant"], "plant") as plant, \
             FmuInstance(fmu_paths["SatPbc"], "ctrl") as ctrl:  # the controller, created last, used to get them all
-        with pytest.raises(FmuError, match="plant: initialisation failed: \\[error\\] .*a1 = -1.0 must be finite"):
+        with pytest.raises(FmuError, match="plant: initialisation failed: fmi2ExitInitializationMode returned "
+                                             "status 3 \\(error\\): \\[error\\] .*a1 = -1.0 must be finite"):
             plant.initialize({"a1": -1.0})
         ctrl.initialize()
         assert not any("a1" in m for m in ctrl.messages), ctrl.messages

@@ -6,6 +6,11 @@ components and carries out one exchange at a time. Every output of every
 component has one slot in a flat list (``values``): a component's read
 writes its slots, a target's inputs are gathered from them, or from the
 queue of a connection with a delay.
+
+A value keeps the Python type of its variable's kind (float, int, bool, str,
+bytes; :mod:`orchestrator.fmu.types`); a connection with ``convert = true``
+converts it as the target's input is set, so the slots and the inputs as
+last set hold what the sources gave.
 """
 import collections
 import math
@@ -13,6 +18,7 @@ import math
 import numpy as np
 
 from ..fmu.description import unit_of
+from ..fmu.types import converter
 from ..errors import ScenarioError
 
 
@@ -29,13 +35,13 @@ _ALL = _Everything()
 class _Part:
     """One component in the loop: its instance, its slots, its sources, its clock."""
 
-    def __init__(self, name, inst, n, lo, inputs):
+    def __init__(self, name, inst, n, lo, inputs, conversions):
         self.name, self.inst, self.n = name, inst, n
         self.outputs = inst.names("output")
         self.inputs = inputs  # the connected ones (an input the model does not read may stay unconnected)
         self.lo, self.hi = lo, lo + len(self.outputs)
-        self.read = inst.real_reader(self.outputs)
-        self.write = inst.real_writer(self.inputs) if self.inputs else None
+        self.read = inst.reader(self.outputs)
+        self.write = _converting(inst.writer(self.inputs), conversions) if self.inputs else None
         self.sources = []  # per input: (slot, queue or None)
         self.delayed = []  # outgoing delayed connections: (slot, queue, delay)
         self.last_set = None
@@ -58,7 +64,8 @@ class Exchange:
         for name in scenario.names:
             inst = system.instance(name)
             inputs = [i for i in inst.names("input") if (name, i) in by_target]
-            part = _Part(name, inst, scenario.multiple(name), len(self.values), inputs)
+            conversions = [_conversion(system, by_target[(name, i)]) for i in inputs]
+            part = _Part(name, inst, scenario.multiple(name), len(self.values), inputs, conversions)
             self.values += [math.nan] * len(part.outputs)
             self.slot.update({(name, o): part.lo + i for i, o in enumerate(part.outputs)})
             self.parts[name] = part
@@ -75,7 +82,7 @@ class Exchange:
         for part in (p for p in self.parts.values() if p.pre_read):
             linked = [o for o in part.outputs if (part.name, o) in sources]
             part.linked = [self.slot[(part.name, o)] for o in linked]
-            part.read_linked = part.inst.real_reader(linked)
+            part.read_linked = part.inst.reader(linked)
         self._checks = {p.name: _checker(p, scenario) for p in self.parts.values()}
         self._timed = [p for p in self.parts.values() if not scenario.component(p.name).timing.ideal]
         self.untimed = [p for p in self.parts.values() if p not in self._timed]
@@ -319,10 +326,14 @@ class Exchange:
 
     # --- what is recorded
     def recorder(self, record):
-        """(columns, row) for ``record`` (None: every output): ``row()`` gives one row's values but time."""
+        """(columns, kinds, row) for ``record`` (None: every output): ``row()`` gives one row's values but time.
+
+        ``kinds``: each column's :class:`~orchestrator.fmu.types.Kind`, that of its variable.
+        """
+        kind = lambda column: self.parts[column.split(".", 1)[0]].inst.kinds[column.split(".", 1)[1]]  # noqa: E731
         if record is None:
             columns = [f"{p.name}.{o}" for p in self.parts.values() for o in p.outputs]
-            return columns, lambda: self.values
+            return columns, [kind(c) for c in columns], lambda: self.values
         getters, columns, problems = [], [], []
         for i, (name, variable) in enumerate(record):
             part = self.parts[name]
@@ -339,16 +350,36 @@ class Exchange:
         if problems:
             raise ScenarioError(problems)
         values = self.values
-        return columns, lambda: [values[k] if p is None else p.last_set[k] for p, k in getters]
+        return columns, [kind(c) for c in columns], lambda: [values[k] if p is None else p.last_set[k]
+                                                             for p, k in getters]
 
     def timing_record(self):
         """Per timed component: its settings, every sampling instant, the actuation instants, the dropped samples."""
         return self._timing
 
 
+def _conversion(system, link):
+    """The function that converts what ``link``'s source gives to its target's type, or None if none is asked."""
+    if not link.convert:
+        return None
+    source, target = system.instance(link.source), system.instance(link.target)
+    return converter(source.kinds[link.output], target.kinds[link.input])
+
+
+def _converting(write, conversions):
+    """``write``, converting the values it is given where ``conversions`` (one per input, or None) say so."""
+    if not any(conversions):
+        return write
+    return lambda values: write([v if f is None else f(v) for f, v in zip(conversions, values)])
+
+
 def _checker(part, scenario):
-    """``check(values) -> reason or ''`` for one component's outputs (see the master's notes)."""
-    name, outputs = part.name, part.outputs
+    """``check(values) -> reason or ''`` for one component's outputs (see the master's notes).
+
+    Only its float outputs are checked: the others cannot diverge.
+    """
+    floats = [k for k, o in enumerate(part.outputs) if part.inst.kinds[o].is_float]
+    name, outputs = part.name, [part.outputs[k] for k in floats]
     if name == "controller":
         limit, beyond = scenario.state_limit, f"master.state_limit = {scenario.state_limit:g} rad"
     else:
@@ -359,7 +390,8 @@ def _checker(part, scenario):
 
     def check(values):
         if fault is not None and values[fault] != 0.0:
-            off = [f"{name}.{i} = {v}" for i, v in zip(part.inputs, part.last_set or ()) if not isfinite(v)]
+            off = [f"{name}.{i} = {v}" for i, v in zip(part.inputs, part.last_set or ())
+                   if isinstance(v, float) and not isfinite(v)]
             return f"{', '.join(off)}: motor off" if off else f"{name}.fault = {values[fault]:g}"
         if not isfinite(sum(values)):
             for k, v in enumerate(values):
@@ -370,7 +402,9 @@ def _checker(part, scenario):
                 return f"|{name}.{outputs[k]}| = {abs(values[k]):.6g} rad > {beyond}"
         return ""
 
-    return check
+    if len(floats) == len(part.outputs):
+        return check
+    return lambda values: check([values[k] for k in floats])
 
 
 def _unit(inst, variable):

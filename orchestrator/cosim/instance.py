@@ -1,27 +1,36 @@
-"""One FMU instance driven through fmpy at the FMU2Slave level, by variable name."""
+"""One FMU instance driven through fmpy at the FMU2Slave level, by variable name.
+
+Every variable is read and written with the call its type requires (:mod:`orchestrator.fmu.types`).
+The instance follows FMI's state machine, failing paths included: it is terminated only once it
+has finished initialisation and no call has left it in error since, freed once, and after a fatal
+status left alone. An FMU that needs what the master does not run (clocks, array variables as
+inputs or outputs) is refused before it is instantiated. An FMI 3.0 FMU is instantiated without
+event mode, early return and intermediate updates, which the standard lets every one run without.
+"""
 import ctypes
 import difflib
 import itertools
-import os
+import logging
 import shutil
-import tempfile
 import weakref
-import zipfile
 from pathlib import Path
 
-from fmpy import calloc, extract, free
+from fmpy import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                        fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 from fmpy.fmi1 import FMICallException
-from fmpy.simulation import instantiate_fmu
+from fmpy.fmi3 import FMU3Slave
 
 from ..fmu.description import FmuError, read_description, unit_of
-from ..storage import pid_alive
+from ..fmu.types import FLOAT64, kind_of
+from . import access, unpacked
 
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _WARNING = 1  # the worst status that lets a call count as done (fmi2Warning, fmi3Warning)
+_ERROR = 3  # fmi2Error and fmi3Error: the instance may only be freed (or reset)
 _FATAL = 4  # fmi2Fatal and fmi3Fatal: no further call is allowed on any instance, not even freeInstance
+_LOG = logging.getLogger(__name__)
 
 #: The live FMI 2.0 instances by the componentEnvironment of their callbacks (see :func:`_fmi2_log`).
 _BY_ENVIRONMENT = weakref.WeakValueDictionary()
@@ -42,53 +51,6 @@ def _fmi2_log(environment, *message):
 
 
 _FMI2_LOGGER = fmi2CallbackLoggerTYPE(_fmi2_log)  # kept for the whole process: fmpy's proxy points at it
-
-
-def _check_pythonfmu_files(path, description):
-    """Raise FmuError if a pythonfmu FMU lacks the entry script its C layer loads: without it the host crashes."""
-    if not (description.generationTool or "").startswith("PythonFMU"):
-        return
-    pointer = "resources/slavemodule.txt"
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = set(archive.namelist())
-            module = archive.read(pointer).decode(errors="replace").strip() if pointer in names else None
-    except zipfile.BadZipFile as error:
-        raise FmuError(f"{path} cannot be unpacked: {error}") from None
-    needed = pointer if module is None else f"resources/{module}.py"
-    if needed not in names:
-        raise FmuError(f"{path} is a {description.generationTool} FMU without {needed}, so it cannot run; "
-                       f"rebuild it")
-
-
-_UNPACKED = "flexcosim-fmu-"  # + "<pid>-<model>-<random>": the folders that FmuInstance unpacks into
-
-
-def remove_dead_unpacked():
-    """Remove the unpacked FMU folders of flexcosim processes that were killed before they could.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The folders removed.
-    """
-    removed = []
-    for folder in Path(tempfile.gettempdir()).glob(f"{_UNPACKED}*"):
-        pid = folder.name[len(_UNPACKED):].partition("-")[0]
-        if pid.isdigit() and not pid_alive(int(pid)):
-            shutil.rmtree(folder, ignore_errors=True)
-            removed.append(folder)
-    return removed
-
-
-def _extract(path):
-    """Unpack an FMU into a new temporary folder, removed again if unpacking fails."""
-    folder = tempfile.mkdtemp(prefix=f"{_UNPACKED}{os.getpid()}-{Path(path).stem}-")
-    try:
-        return extract(str(path), folder)
-    except Exception as error:  # zipfile.BadZipFile (a bad CRC), zlib.error, OSError, fmpy's bare Exceptions
-        shutil.rmtree(folder, ignore_errors=True)
-        raise FmuError(f"{path} cannot be unpacked: {error}") from None
 
 
 def unknown_name(name, known, what):
@@ -123,6 +85,14 @@ class FmuInstance:
         The ``.fmu`` file.
     instance_name : str
         Name of this instance (appears in messages).
+
+    Attributes
+    ----------
+    kinds : dict
+        Variable name -> its :class:`~orchestrator.fmu.types.Kind`.
+    state : str
+        Where it is in FMI's state machine: ``instantiated``, ``initialisation``, ``initialised``,
+        ``error`` (a call returned an error: it may only be freed), ``fatal``, ``terminated`` or ``freed``.
     """
 
     def __init__(self, path, instance_name):
@@ -131,22 +101,25 @@ class FmuInstance:
         self.description = read_description(self.path)
         if self.description.coSimulation is None:
             raise FmuError(f"{self.path} does not support co-simulation")
+        unpacked.check_supported(self.path, self.description)
+        self.fmi3 = self.description.fmiVersion.startswith("3")
         self.variables = {v.name: v for v in self.description.modelVariables}
+        self.kinds = {name: kind_of(v, self.fmi3) for name, v in self.variables.items()}
         self.messages = []
-        self.fatal = False
-        _check_pythonfmu_files(self.path, self.description)
-        self._unzip = _extract(self.path)
+        self.state = "instantiated"
+        unpacked.check_pythonfmu_files(self.path, self.description)
+        self._unzip = unpacked.extract(self.path)
         try:
-            if self.description.fmiVersion == "2.0":
-                self.slave = self._instantiate_fmi2()
+            if self.fmi3:  # no event mode, early return or intermediate update: each FMU runs without them
+                self.slave = FMU3Slave(guid=self.description.guid, unzipDirectory=self._unzip, instanceName=self.name,
+                                       modelIdentifier=self.description.coSimulation.modelIdentifier)
+                self.slave.instantiate(loggingOn=True, logMessage=self._log)
             else:
-                self.slave = instantiate_fmu(self._unzip, self.description, fmi_type="CoSimulation",
-                                             debug_logging=True, logger=self._log)
+                self.slave = self._instantiate_fmi2()
         except Exception as error:
             shutil.rmtree(self._unzip, ignore_errors=True)
             raise FmuError(f"{self.name}: cannot instantiate {self.path}: {error}{self._last_message()}") from None
         self._vr = {name: v.valueReference for name, v in self.variables.items()}
-        self.fmi3 = self.description.fmiVersion.startswith("3")
         if self.fmi3:
             self._do_step = self.slave.doStep
         else:
@@ -181,7 +154,7 @@ class FmuInstance:
             pass
         _BY_ENVIRONMENT[environment] = self
         slave = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzip,
-                          modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=None,
+                          modelIdentifier=self.description.coSimulation.modelIdentifier, instanceName=self.name,
                           fmiCallLogger=None, requireFunctions=True)
         slave.instantiate(callbacks=callbacks, loggingOn=True)
         return slave
@@ -197,8 +170,12 @@ class FmuInstance:
         return f" ({self.messages[-1]})" if self.messages else ""
 
     def _failed(self, what, error):
-        """The FmuError for a failed call, noting a fatal status (see :meth:`close`)."""
-        self.fatal = self.fatal or getattr(error, "status", None) == _FATAL
+        """The FmuError for a failed call, with the state it leaves the instance in (see :meth:`close`)."""
+        status = getattr(error, "status", _ERROR)
+        if status >= _FATAL:
+            self.state = "fatal"
+        elif status >= _ERROR and self.state != "fatal":
+            self.state = "error"
         return FmuError(f"{self.name}: {what} failed: {error}{self._last_message()}")
 
     def _call(self, what, fn, *args):
@@ -219,16 +196,18 @@ class FmuInstance:
         except KeyError as missing:
             raise unknown_name(missing.args[0], list(self.variables), f"{self.name} ({self.path.name})") from None
 
+    def start(self, name):
+        """The start value that the model description declares for a variable, as a Python value (None if none)."""
+        return self.kinds[name].parse(self.variables[name].start)
+
     def check_value(self, name, value):
-        """Raise FmuError unless ``value`` fits the declared type of variable ``name``."""
+        """Raise FmuError unless ``value`` fits the declared type of variable ``name`` (and an integer's range)."""
         self.refs([name])
-        kind = self.variables[name].type
-        number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        integer = isinstance(value, int) and not isinstance(value, bool)
-        ok = {"Real": number, "Float64": number, "Integer": integer, "Int32": integer,
-              "Boolean": isinstance(value, bool), "String": isinstance(value, str)}.get(kind, False)
-        if not ok:
-            raise FmuError(f"{self.name}: {name} is {kind}, got {type(value).__name__} {value!r}")
+        kind = self.kinds[name]
+        if not kind.fits(value):
+            declared = self.variables[name].type
+            typed = declared if declared == kind.name else f"{declared} ({kind.name})"
+            raise FmuError(f"{self.name}: {name} is {typed}, got {type(value).__name__} {value!r}")
 
     def initialize(self, parameters=None, start_time=0.0):
         """Set parameters (checked against the model description) and initialise."""
@@ -236,27 +215,42 @@ class FmuInstance:
         for name, value in parameters.items():
             self.check_value(name, value)
         if self.fmi3:
-            self._call("enterInitializationMode", self.slave.enterInitializationMode, None, start_time)
-            setters = {"Float64": self.slave.setFloat64, "Int32": self.slave.setInt32,
-                       "Boolean": self.slave.setBoolean, "String": self.slave.setString}
+            self._call("fmi3EnterInitializationMode", self.slave.enterInitializationMode, None, start_time)
         else:
-            self._call("setupExperiment", self.slave.setupExperiment, None, start_time)
-            self._call("enterInitializationMode", self.slave.enterInitializationMode)
-            setters = {"Real": self.slave.setReal, "Integer": self.slave.setInteger,
-                       "Boolean": self.slave.setBoolean, "String": self.slave.setString}
+            self._call("fmi2SetupExperiment", self.slave.setupExperiment, None, start_time)
+            self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+        self.state = "initialisation"
         for name, value in parameters.items():
-            setter = setters[self.variables[name].type]
-            self._call(f"setting {name}", setter, self.refs([name]), [value])
+            self.writer([name])([self.kinds[name].python(value)])
+        what = f"fmi{3 if self.fmi3 else 2}ExitInitializationMode"
         try:  # an FMU that logs an error returns fmi2Error / fmi3Error (flexcosim's do), or may return OK
             self.slave.exitInitializationMode()
-            failure = None
+            self.state, returned = "initialised", "returned OK"
         except Exception as error:
-            failure = self._failed("exitInitializationMode", error)
+            failure = self._failed(what, error)
+            status = getattr(error, "status", None)
+            returned = f"returned status {status} ({_STATUS[status]})" if status in range(len(_STATUS)) else \
+                f"failed: {error}"
         errors = [m for m in self.messages if m.startswith(("[error]", "[fatal]"))]
         if errors:
-            raise FmuError(f"{self.name}: initialisation failed: {errors[-1]}")
-        if failure is not None:
+            raise FmuError(f"{self.name}: initialisation failed: {what} {returned}: {errors[-1]}")
+        if self.state != "initialised":
             raise failure
+
+    def _checked(self, function, names, call):
+        """``call`` (an FMI ``function`` of ``names``, which returns a status) as one that raises FmuError."""
+
+        def checked(*args):
+            try:
+                out = call(*args)
+                status = out[0] if isinstance(out, tuple) else out
+                if status > _WARNING:
+                    raise FMICallException(function=function, status=status)
+            except Exception as error:
+                raise self._failed(f"{function} of {', '.join(names)}", error) from None
+            return out
+
+        return checked
 
     def _real_call(self, names, fmi2_function, fmi3_function):
         """A no-argument call of a Real get/set function over preallocated ctypes buffers, and its values."""
@@ -297,15 +291,77 @@ class FmuInstance:
 
         return write
 
+    def _groups(self, names, get):
+        """``[(positions, checked call)]``: one native get (``get``) or set call per kind among ``names``."""
+        self.refs(names)
+        by_kind = {}
+        for k, name in enumerate(names):
+            by_kind.setdefault(self.kinds[name], []).append(k)
+        out = []
+        for kind, positions in by_kind.items():
+            function = kind.function(self.fmi3, get)
+            make = access.getter if get else access.setter
+            call = make(self._native(function), self.slave.component, [self._vr[names[k]] for k in positions],
+                        kind, self.fmi3)
+            out.append((positions, self._checked(function, [names[k] for k in positions], call)))
+        return out
+
+    def reader(self, names):
+        """A fast ``() -> list`` reading these variables, each with the call its type requires.
+
+        Parameters
+        ----------
+        names : list of str
+
+        Returns
+        -------
+        callable
+            ``read() -> list`` of the values in the order of ``names`` (float, int, bool, str or bytes);
+            for Float64 (Real) variables alone, :meth:`real_reader`. It raises FmuError for a failing call.
+        """
+        if all(self.kinds.get(n) is FLOAT64 for n in names):
+            return self.real_reader(names)
+        groups, n = self._groups(names, get=True), len(names)
+
+        def read():
+            out = [None] * n
+            for positions, call in groups:
+                for k, value in zip(positions, call()[1]):
+                    out[k] = value
+            return out
+
+        return read
+
+    def writer(self, names):
+        """A fast ``(values) -> None`` setting these variables, each with the call its type requires.
+
+        Parameters
+        ----------
+        names : list of str
+
+        Returns
+        -------
+        callable
+            ``write(values)``, the values in the order of ``names``; for Float64 (Real) variables alone,
+            :meth:`real_writer`. It raises FmuError for a failing call.
+        """
+        if all(self.kinds.get(n) is FLOAT64 for n in names):
+            return self.real_writer(names)
+        groups = self._groups(names, get=False)
+
+        def write(values):
+            for positions, call in groups:
+                call([values[k] for k in positions])
+
+        return write
+
     def get(self, names):
-        """Real (Float64) values of named variables."""
-        getter = self.slave.getFloat64 if self.fmi3 else self.slave.getReal
-        return self._call("getReal", getter, self.refs(names))
+        """Values of named variables, of any type."""
+        return self.reader(names)()
 
     def set(self, names, values):
-        """Set Real (Float64) variables by name."""
-        setter = self.slave.setFloat64 if self.fmi3 else self.slave.setReal
-        self._call("setReal", setter, self.refs(names), list(values))
+        """Set variables of any type by name."""
+        self.writer(names)(list(values))
 
     def step(self, time, step_size):
         """One ``doStep`` from ``time`` over ``step_size``; FmuError (with the FMU's last message) if it fails."""
@@ -321,19 +377,57 @@ class FmuInstance:
         self._call("setFMUstate", self.slave.setFMUState, state)
 
     def close(self):
-        """Terminate, free the instance and remove its unpacked files.
+        """Terminate where FMI allows it, free the instance (once) and remove its unpacked files.
 
-        After a fatal status FMI allows no further call, so the instance is only abandoned.
+        Only an instance that finished initialisation, and that no call has left in error since,
+        is terminated; after a fatal status FMI allows no further call, so the instance is then
+        only abandoned. Each step is taken even if one before it failed.
+
+        Raises
+        ------
+        FmuError
+            The first failure, after everything was done.
         """
+        failures = []
         try:
-            if not self.fatal:
-                self._call("terminate", self.slave.terminate)
-                self._call("freeInstance", self.slave.freeInstance)
+            if self.state == "initialised":
+                try:
+                    self._call(f"fmi{3 if self.fmi3 else 2}Terminate", self.slave.terminate)
+                    self.state = "terminated"
+                except FmuError as error:
+                    failures.append(error)
+            if self.state not in ("fatal", "freed"):
+                try:
+                    self._call(f"fmi{3 if self.fmi3 else 2}FreeInstance", self.slave.freeInstance)
+                except FmuError as error:
+                    failures.append(error)
+                if self.state != "fatal":
+                    self.state = "freed"
         finally:
             shutil.rmtree(self._unzip, ignore_errors=True)
+        if failures:
+            raise failures[0]
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        self.close()
+        if exc[0] is None:
+            self.close()
+        else:
+            close_quietly([self])
+
+
+def close_quietly(instances):
+    """Close instances after a failure: every one, each clean-up error logged as such and none raised.
+
+    Parameters
+    ----------
+    instances : iterable of FmuInstance
+        Closed in this order; the failure that led here stays the one reported.
+    """
+    for inst in instances:
+        try:
+            inst.close()
+        except Exception as error:  # noqa: BLE001 - the failure before this one is the one reported
+            _LOG.warning("while cleaning up after an earlier failure (reported on its own): %s", error)

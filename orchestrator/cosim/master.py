@@ -81,6 +81,7 @@ import pandas as pd
 
 from fmus import faults
 
+from . import columns as typed
 from .exchange import Exchange
 from ..fmu.description import unit_of
 from .instance import FmuError
@@ -135,10 +136,12 @@ def run(system, scenario, stop=None):
     ex = Exchange(system, scenario)
     h, t0, J = scenario.base_step, scenario.start_time, scenario.base_steps
     M = int(round((scenario.output_interval or h) / h))
-    columns, row_of = ex.recorder(scenario.record)
+    columns, kinds, row_of = ex.recorder(scenario.record)
     shape = (J // M + 1, 1 + len(columns))
     _check_size(scenario, *shape)
-    rows = np.full(shape, np.nan)
+    # all Float64: one float array, as fast as ever; any other kind: a column of its own dtype
+    rows, store = (np.full(shape, np.nan), None) if typed.all_float64(kinds) else \
+        (None, typed.TypedRows(shape[0], kinds))
     n_rows, diverged_at, reason = 0, None, ""
     ex.initial_exchange()
     started = clock.perf_counter()
@@ -160,8 +163,11 @@ def run(system, scenario, stop=None):
             reason = ex.exchange(j, 0.0, due=ex.due(j, J), samplers=samplers, publishers=publishers)
             t = t0 + j * h
             if j % M == 0:
-                rows[n_rows, 0] = t
-                rows[n_rows, 1:] = row_of()
+                if store is None:
+                    rows[n_rows, 0] = t
+                    rows[n_rows, 1:] = row_of()
+                else:
+                    store.add(n_rows, t, row_of())
                 n_rows += 1
             if reason:
                 diverged_at = t
@@ -174,17 +180,19 @@ def run(system, scenario, stop=None):
         diverged_at = t0 + j * h
         reason = str(error)
     wall = clock.perf_counter() - started
-    table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns)
+    table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns) if store is None else \
+        store.frame(n_rows, columns)
     units = {"time": "s"}
     for column in columns:
         name, variable = column.split(".", 1)
         units[column] = unit_of(system.instances[name].variables[variable])
     table.attrs["units"] = units
+    table.attrs["types"] = types = typed.types_of(columns, kinds)
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                base_step=h, stop_time=scenario.stop_time, units=units,
+                base_step=h, stop_time=scenario.stop_time, units=units, types=types,
                 components={n: dict(fmu=c.fmu, step=c.step) for n, c in scenario.components},
                 connections=[str(link) for link in system.links], order=list(system.order),
-                timing=ex.timing_record())
+                unconnected_inputs=system.unconnected, timing=ex.timing_record())
     for role in ("plant", "controller"):
         if role in scenario.names:
             info[f"{role}_step"] = scenario.component(role).step

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import columns
 from ..errors import FlexcosimError
 from ..storage import atomic_write, file_digest
 
@@ -170,12 +171,14 @@ def check_format(table_format):
 
 
 def _write_parquet(table, handle):
-    """The table as Parquet of float64 columns, each field's ``unit`` in its metadata."""
+    """The table as Parquet, each column of its kind's type (float64 where none is given), with its ``unit``."""
     pa, pq = _pyarrow()
-    units = table.attrs.get("units", {})
-    fields = [pa.field(c, pa.float64(), metadata={"unit": units[c]} if c in units else None) for c in table]
+    units, types = table.attrs.get("units", {}), table.attrs.get("types", {})
+    fields = [pa.field(c, columns.arrow_type(pa, types.get(c, "Float64")),
+                       metadata={"unit": units[c]} if c in units else None) for c in table]
+    attrs = {"units": units, **({"types": types} if set(types.values()) - {"Float64"} else {})}
     # pandas.read_parquet restores DataFrame.attrs from this key
-    schema = pa.schema(fields, metadata={"PANDAS_ATTRS": json.dumps({"units": units})})
+    schema = pa.schema(fields, metadata={"PANDAS_ATTRS": json.dumps(attrs)})
     pq.write_table(pa.Table.from_pandas(table, schema=schema, preserve_index=False), handle)
 
 
@@ -232,7 +235,10 @@ def write(results, folder, table_format="csv"):
 
     def write_table(handle):
         hashing = _HashingWriter(handle)
-        (_write_parquet if table_format == "parquet" else _write_csv)(results.table, hashing)
+        if table_format == "parquet":
+            _write_parquet(results.table, hashing)
+        else:
+            _write_csv(columns.for_csv(results.table), hashing)
         results.info[table_format] = dict(rows=len(results.table), bytes=hashing.size,
                                           sha256=hashing.digest.hexdigest())
 
@@ -294,7 +300,8 @@ def read(path, verify=False):
     Returns
     -------
     Results
-        ``table.attrs["units"]`` maps each column to its unit.
+        ``table.attrs["units"]`` maps each column to its unit, ``table.attrs["types"]`` to its kind
+        (:mod:`orchestrator.cosim.columns`); each column is of its kind's dtype.
 
     Raises
     ------
@@ -319,9 +326,10 @@ def read(path, verify=False):
             raise ValueError(f"{path} is not the table that {path.with_suffix('.json').name} describes")
     if table_format == "parquet":
         table = _pyarrow()[1].read_table(path).to_pandas()
-    else:  # every column is float; one of whole numbers (plant.fault) too
-        table = pd.read_csv(path, dtype=float)
+    else:  # each column of its kind (float without one: plant.fault, of whole numbers, too)
+        table = columns.read_csv(path, meta.get("types", {}))
     table.attrs["units"] = meta.get("units", {})
+    table.attrs["types"] = meta.get("types", {})
     info = {k: v for k, v in meta.items()
             if k not in ("name", "status", "diverged", "diverged_at", "reason", "wall_time", "rows", "non_finite")}
     return Results(meta["name"], table, meta["diverged"], meta["diverged_at"], meta["reason"],

@@ -39,7 +39,9 @@ Schema (every key is checked; unknown keys are errors)::
         "plant.q_l1 -> encoder.q_l1_true",                      # one output to one input
         "encoder -> controller",                                # every input of controller by name
         { from = "controller", to = "plant", delay_steps = 1 }, # delay in the source's steps
-    ]                              # ([[connections]] tables with from and to work too)
+        { from = "counter.n", to = "gain.u", convert = true },  # a type conversion, e.g. Integer
+    ]                              # to Real (docs/fmus-from-other-tools.md); ([[connections]]
+                                   # tables with from and to work too)
     record = ["plant", "controller.i_m1"]   # optional: columns (a component: all its outputs;
                                             # default: every output of every component)
 

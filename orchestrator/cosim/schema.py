@@ -8,6 +8,7 @@ name is the table's name. A connection is a string or a table::
         "encoder -> controller",                      # every input of controller from encoder's
                                                       #   output of the same name
         { from = "controller", to = "plant", delay_steps = 1 },
+        { from = "counter.n", to = "plant.x", convert = true },  # Integer -> Real
     ]
 
 Each reader here collects problems in a :class:`Checker`; nothing is raised
@@ -126,7 +127,8 @@ class Connection:
     """``source.output -> target.input``; a None variable connects every input of the target by name.
 
     ``delay_steps`` counts the source's communication steps; None takes ``master.delay_steps``
-    for a connection from the component ``controller``, 0 otherwise.
+    for a connection from the component ``controller``, 0 otherwise. ``convert`` allows a
+    conversion between the ends' types (:data:`orchestrator.fmu.types.CONVERSIONS`).
     """
 
     source: str
@@ -134,6 +136,7 @@ class Connection:
     target: str
     input: str | None
     delay_steps: int | None = None
+    convert: bool = False
 
     def __str__(self):
         return f"{self.source}{'.' + self.output if self.output else ''} -> {self.target}" \
@@ -198,12 +201,16 @@ def connections(check, data, components):
             if not match:
                 check.problem(key, f"must read '<component>[.<variable>] -> <component>[.<variable>]', got {item!r}")
                 continue
-            ends, delay = match.groups(), None
+            ends, delay, convert = match.groups(), None, False
         else:
-            item = check.table(item, key, ("from", "to", "delay_steps"), required=("from", "to"))
+            item = check.table(item, key, ("from", "to", "delay_steps", "convert"), required=("from", "to"))
             ends = item.get("from", ""), item.get("to", "")
             delay = check.integer(item, "delay_steps", f"{key}.delay_steps", default=None) \
                 if "delay_steps" in item else None
+            convert = item.get("convert", False)
+            if not isinstance(convert, bool):
+                check.problem(f"{key}.convert", f"must be true or false, got {convert!r}")
+                convert = False
         source, target = (_end(check, end, key, components) for end in ends)
         if source is None or target is None:
             continue
@@ -214,7 +221,7 @@ def connections(check, data, components):
         if source[0] == target[0]:
             check.problem(key, f"connects {source[0]} to itself")
             continue
-        out.append(Connection(source[0], source[1], target[0], target[1], delay))
+        out.append(Connection(source[0], source[1], target[0], target[1], delay, convert))
     return tuple(out)
 
 

@@ -1,18 +1,27 @@
 """From resolved parameters to connected FMU instances: any number of components and their connections.
 
 Everything is checked before a step is taken: every connection against the
-FMUs' variables (an output to an input, both Real, the same unit where both
-declare one), every input fed exactly once, and, for ``gauss-seidel``, no
-algebraic loop (:mod:`orchestrator.cosim.graph`).
+FMUs' variables (an output to an input of the same type, or of a type the
+scenario asks to convert to, :data:`orchestrator.fmu.types.CONVERSIONS`; the
+same unit where both declare one), every input fed at most once, every input
+of flexcosim's own models fed, and, for ``gauss-seidel``, no algebraic loop
+(:mod:`orchestrator.cosim.graph`). An input of another tool's FMU that no
+connection feeds keeps its start value (:attr:`System.unconnected`).
+
+Opening follows FMI's state machine on every path: a failure closes the
+instances opened so far as :meth:`FmuInstance.close` allows, and stays the
+error reported; a clean-up error after it is logged as such.
 """
-import contextlib
 import dataclasses
 import re
 
 from ..fmu.build import build_all
+from ..fmu.bundle import built_model
 from . import graph
 from ..fmu.description import unit_of
-from .instance import FmuError, FmuInstance, remove_dead_unpacked
+from ..fmu.types import CONVERSIONS_TEXT, converter
+from .instance import FmuError, FmuInstance, close_quietly
+from .unpacked import remove_dead_unpacked
 from ..errors import ScenarioError
 
 
@@ -21,6 +30,7 @@ class Link:
     """One connection, resolved: ``source.output -> target.input``, ``delay`` source steps late.
 
     ``origin`` is where the scenario declares it, ``connections[i]``; None for an input taken by name.
+    ``convert``: the scenario allows a conversion between the two ends' types (``convert = true``).
     """
 
     source: str
@@ -29,10 +39,12 @@ class Link:
     input: str
     delay: int = 0
     origin: str | None = dataclasses.field(default=None, compare=False)
+    convert: bool = False
 
     def __str__(self):
         late = f" (delay_steps = {self.delay})" if self.delay else ""
-        return f"{self.source}.{self.output} -> {self.target}.{self.input}{late}"
+        converted = " (convert = true)" if self.convert else ""
+        return f"{self.source}.{self.output} -> {self.target}.{self.input}{late}{converted}"
 
 
 @dataclasses.dataclass
@@ -48,12 +60,15 @@ class System:
         Component name -> {output: frozenset of the inputs it depends on directly}.
     order : list of str
         The components along direct-feedthrough connections (:func:`orchestrator.cosim.graph.order`).
+    unconnected : dict
+        ``"component.input"`` -> its start value, for every input that no connection feeds.
     """
 
     instances: dict
     links: list
     feedthrough: dict
     order: list
+    unconnected: dict = dataclasses.field(default_factory=dict)
 
     @property
     def plant(self):
@@ -67,20 +82,30 @@ class System:
         return self.instances[name]
 
     def close(self):
-        _close(self.instances.values())
+        """Close every instance, the others too when one fails; then raise the first failure.
+
+        Raises
+        ------
+        FmuError
+            The first instance's failure to terminate or be freed.
+        """
+        failures = []
+        for inst in self.instances.values():
+            try:
+                inst.close()
+            except FmuError as error:
+                failures.append(error)
+        if failures:
+            raise failures[0]
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        self.close()
-
-
-def _close(instances):
-    """Close every instance, the others too when one fails (so no unpacked FMU is left behind)."""
-    with contextlib.ExitStack() as stack:
-        for inst in instances:
-            stack.callback(inst.close)
+        if exc[0] is None:
+            self.close()
+        else:  # the failure in the block is the one reported
+            close_quietly(self.instances.values())
 
 
 def fmu_files(scenario, fmu_dir):
@@ -174,29 +199,54 @@ def links(scenario, instances):
     for i, c in enumerate(scenario.connections):
         delay = _default_delay(scenario, c.source) if c.delay_steps is None else c.delay_steps
         if c.output is not None:
-            out.append(Link(c.source, c.output, c.target, c.input, delay, f"connections[{i}]"))
+            out.append(Link(c.source, c.output, c.target, c.input, delay, f"connections[{i}]", c.convert))
             continue
         outputs = set(instances[c.source].names("output"))
         named = [n for n in instances[c.target].names("input") if n in outputs]
         if not named:
             problems.append(f"{where}[{i}]: {c}: no input of {c.target} has the name of an output of {c.source}")
-        out += [Link(c.source, n, c.target, n, delay, f"connections[{i}]") for n in named]
+        out += [Link(c.source, n, c.target, n, delay, f"connections[{i}]", c.convert) for n in named]
     if problems:
         raise ScenarioError(problems)
     return out
 
 
 def _required_inputs(resolved, name, inst):
-    """The inputs of a component that must be connected: all, unless its law says which it reads.
+    """The inputs of a component that must be connected.
 
-    A registered law may define ``used_inputs(P)``: the PI-PBC that estimates its velocities
-    reads only the angles, and its rate inputs may then stay unconnected.
+    Every input of flexcosim's own models (registered, or an ``.fmu`` that is their build), which
+    have no meaningful default, unless its law says which it reads: a registered law may define
+    ``used_inputs(P)`` (the PI-PBC that estimates its velocities reads only the angles, and its
+    rate inputs may stay unconnected). None of another tool's FMU, whose inputs keep their start values.
     """
     model = resolved.component(name).model
-    used = getattr(model.equations, "used_inputs", None) if model else None
+    if model is None:
+        return inst.names("input") if built_model(inst.path) else []
+    used = getattr(model.equations, "used_inputs", None)
     if used is None:
         return inst.names("input")
     return [n for n in inst.names("input") if n in used(resolved.component(name).get(model.equations.Parameters))]
+
+
+def _described(inst, variable):
+    """``name.variable``'s type as its FMU declares it, with its kind where that differs: ``Integer (Int32)``."""
+    declared, kind = inst.variables[variable].type, inst.kinds[variable].name
+    return declared if declared == kind else f"{declared} ({kind})"
+
+
+def _type_problem(link, instances):
+    """What is wrong with the types of a connection's ends, or None."""
+    (source, kind_from), (target, kind_to) = [(instances[n], instances[n].kinds[v]) for n, v in
+                                              ((link.source, link.output), (link.target, link.input))]
+    if kind_from is kind_to:
+        return None
+    types = (f"{link.source}.{link.output} is {_described(source, link.output)} and {link.target}.{link.input} "
+             f"is {_described(target, link.input)}")
+    if converter(kind_from, kind_to) is None:
+        return f"{types}, and no conversion between them is offered (convert = true converts {CONVERSIONS_TEXT})"
+    if not link.convert:
+        return f"{types}; connect variables of one type, or ask for the conversion with convert = true"
+    return None
 
 
 def _check_links(resolved, instances, links):
@@ -212,15 +262,17 @@ def _check_links(resolved, instances, links):
             elif inst.variables[variable].causality != causality:
                 problems.append(f"{where}: {link}: {name}.{variable} is {inst.variables[variable].causality}, "
                                 f"not an {causality}")
-            elif inst.variables[variable].type not in ("Real", "Float64"):
-                problems.append(f"{where}: {link}: {name}.{variable} is {inst.variables[variable].type}; "
-                                f"only Real variables can be connected")
         if any(f"{link}:" in p for p in problems):
+            continue
+        problem = _type_problem(link, instances)
+        if problem:
+            problems.append(f"{where}: {link}: {problem}")
             continue
         units = [unit_of(instances[n].variables[v]) for n, v, _ in ends]
         if all(units) and units[0] != units[1]:
             problems.append(f"{where}: {link}: the units differ, {units[0]!r} and {units[1]!r}")
     targets = [(link.target, link.input) for link in links]
+    unconnected = {}
     for name, inst in instances.items():
         required = _required_inputs(resolved, name, inst)
         for variable in inst.names("input"):
@@ -228,8 +280,12 @@ def _check_links(resolved, instances, links):
             if count > 1 or (count == 0 and variable in required):
                 what = "is not connected" if count == 0 else f"is connected {count} times"
                 problems.append(f"{scenario.source}: {name} input {variable!r} {what}")
+            elif count == 0:
+                start = inst.start(variable)
+                unconnected[f"{name}.{variable}"] = start.hex() if isinstance(start, bytes) else start
     if problems:
         raise ScenarioError(problems)
+    return unconnected
 
 
 def _order(scenario, links, feed):
@@ -311,8 +367,9 @@ def open_system(resolved, fmu_dir="build/fmus", paths=None):
 
     Notes
     -----
-    Connections default to outputs-to-inputs by name; every input must be fed exactly once.
-    The FMUs are instantiated only after the scenario's own checks, and closed again on any error.
+    Connections default to outputs-to-inputs by name; an input is fed at most once, and every
+    input of flexcosim's own models exactly once. The FMUs are instantiated only after the
+    scenario's own checks, and closed again on any error, that error staying the one raised.
     """
     scenario = resolved.scenario
     remove_dead_unpacked()  # what killed runs could not clean up
@@ -323,7 +380,7 @@ def open_system(resolved, fmu_dir="build/fmus", paths=None):
             instances[role] = FmuInstance(paths[role], role)
         resolved_links = links(scenario, instances)
         _check_foreign_parameters(resolved, instances)
-        _check_links(resolved, instances, resolved_links)
+        unconnected = _check_links(resolved, instances, resolved_links)
         feed = {name: feedthrough(inst) for name, inst in instances.items()}
         order = _order(scenario, resolved_links, feed)
         for role in scenario.names:
@@ -339,6 +396,6 @@ def open_system(resolved, fmu_dir="build/fmus", paths=None):
                 raise ScenarioError([f"{scenario.source}: {role}.fmu: {paths[role].name} refused the parameters "
                                      f"({keys}): {error}"]) from None
     except BaseException:
-        _close(instances.values())
+        close_quietly(instances.values())
         raise
-    return System(instances, resolved_links, feed, order)
+    return System(instances, resolved_links, feed, order, unconnected)

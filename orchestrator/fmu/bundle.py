@@ -245,6 +245,23 @@ def built_digest(fmu_path):
     return _entry_stem(fmu_path).rpartition("_")[2] or None
 
 
+def built_model(fmu_path):
+    """The registered model an FMU file is flexcosim's build of, from any version of its sources; else None.
+
+    Parameters
+    ----------
+    fmu_path : path-like
+        An ``.fmu`` file, which need not exist.
+
+    Returns
+    -------
+    str or None
+        The model's name, if the FMU's ``<Model>_<digest>`` entry names a registered model.
+    """
+    model, _, key = _entry_stem(fmu_path).rpartition("_")
+    return model if model in MODELS and key else None
+
+
 def own_model(fmu_path):
     """The registered model an FMU file is flexcosim's build of, from the sources installed now; else None.
 

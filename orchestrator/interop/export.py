@@ -14,7 +14,9 @@ Neither format can express the master's ``gauss-seidel`` ordering, a
 connection's ``delay_steps`` or a component's sampler ``timing``:
 libcosim's fixed-step algorithm (and fmpy's SSP simulator) is Jacobi.
 Exporting a gauss-seidel scenario therefore says that the exported system
-runs as ``master.algorithm = "jacobi"``; a delay or a timing is an error.
+runs as ``master.algorithm = "jacobi"``; a delay or a timing is an error, and
+so is a connection of variables of another type than Real (this export writes
+Real connectors only).
 """
 import dataclasses
 import math
@@ -61,8 +63,9 @@ class Part:
     connectors: list
 
 
-def _refusals(scenario, links):
-    """What OSP and SSP cannot express: each non-ideal sampler timing and each delayed connection."""
+def _refusals(scenario, links, instances):
+    """What OSP and SSP cannot express: each non-ideal sampler timing, each delayed connection, and (as
+    exported here, of Real connectors only) each connection of another type."""
     problems = []
     for name in scenario.names:
         timing = scenario.component(name).timing
@@ -77,6 +80,10 @@ def _refusals(scenario, links):
                       f"that give no delay_steps)" if scenario.delay_steps and link.source == "controller" else "")
             problems.append(f"{scenario.source}: {link.origin or 'connections (by name)'}: {link}: OSP and SSP "
                             f"systems cannot express a delay{master}")
+        kinds = {instances[n].variables[v].type for n, v in ((link.source, link.output), (link.target, link.input))}
+        if kinds - {"Real", "Float64"}:
+            problems.append(f"{scenario.source}: {link.origin or 'connections (by name)'}: {link}: joins "
+                            f"{' and '.join(sorted(kinds))} variables; flexcosim exports Real connections only")
     return problems
 
 
@@ -112,7 +119,7 @@ def system_facts(resolved, fmu_dir):
     """
     scenario = resolved.scenario
     with open_system(resolved, fmu_dir) as system:
-        problems = _refusals(scenario, system.links)
+        problems = _refusals(scenario, system.links, system.instances)
         if problems:
             raise FlexcosimError("\n  ".join(["the system cannot be exported:"] + problems))
         parts = {name: _part(inst, resolved.component(name), scenario.component(name).step)
