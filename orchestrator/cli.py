@@ -83,8 +83,10 @@ def _run_to_stdout(resolved, fmu_dir):
     res = api.run(resolved.scenario, fmu_dir=fmu_dir, figures=False)
     # the status first: a reader that leaves early (`| head`) takes nothing from it, nor from the exit code
     print(f"{res.name}: {res.status}; {len(res.table)} rows in {res.wall_time:.2f} s -> stdout", file=sys.stderr)
+    from .cosim.columns import for_csv
+
     try:
-        res.table.to_csv(sys.stdout, index=False)
+        for_csv(res.table).to_csv(sys.stdout, index=False)  # a Binary column as hex, as in <name>.csv
         sys.stdout.flush()
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush is quiet

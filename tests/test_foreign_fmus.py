@@ -7,6 +7,9 @@ Every value is checked against what the FMU's own C code must give.
 """
 import json
 import logging
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -18,6 +21,7 @@ from orchestrator.cosim.instance import FmuError, FmuInstance
 from orchestrator.cosim.scenario import ScenarioError
 from orchestrator.cosim.system import open_system
 from conftest import resolved_scenario
+from helpers import ROOT
 
 
 def component(path, step=0.1, **parameters):
@@ -158,6 +162,19 @@ def test_an_integer_drives_our_plant_through_a_conversion_and_a_foreign_real_clo
                 plant.step(k * h, h)
     assert table["plant.q_l1"].tolist() == q
     assert abs(q[-1]) > 1e-4  # the counter's current moved the arm
+
+
+def test_flexcosim_run_writes_the_typed_table_to_stdout_too(c_fmus, tmp_path):
+    scenario = tmp_path / "ft3.toml"
+    scenario.write_text(f'name = "ft3"\nstop_time = 0.1\n[a]\nfmu = "{c_fmus["Feedthrough3"]}"\nstep = 0.1\n')
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(scenario), "--out", "-"],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr
+    header, first, _ = done.stdout.splitlines()
+    row = dict(zip(header.split(","), first.split(",")))
+    assert (row["a.x_out"], row["a.u64_out"], row["a.b_out"], row["a.s_out"]) == ("ff0201", str(2 ** 63 + 6), "True",
+                                                                                  "<a>")
 
 
 # -- 1. Connections between types: refused, or converted where the scenario asks ----------------------------------

@@ -29,7 +29,8 @@ Exchange at a communication point t (the components that communicate there):
 Before t0's exchange, an initial exchange in the Gauss-Seidel order gives
 every input a value. The values exchanged are the only values recorded: a
 row at time t holds each output as its component last gave it (at its
-latest communication point <= t), and each recorded input as last set.
+latest communication point <= t), and each recorded input as last set; each
+column has its variable's type (:mod:`orchestrator.cosim.columns`).
 
 Timing of a real digital controller, ``[<component>.timing]`` (see
 :class:`orchestrator.cosim.schema.Timing`): with h_c its step and t_k its
@@ -61,7 +62,7 @@ instants and the dropped samples are recorded in the results. With every
 timing at zero nothing of this happens: the component exchanges on the grid
 like any other.
 
-Divergence (a non-finite output, |y| beyond ``divergence_limit`` for an
+Divergence (a non-finite float output, |y| beyond ``divergence_limit`` for an
 output whose declared unit is rad, beyond ``state_limit`` for the
 ``controller``'s) and faults (an output ``fault`` that is not 0: the plant
 was given a non-finite command and switched that motor off) are checked
