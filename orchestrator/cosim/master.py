@@ -29,7 +29,8 @@ Exchange at a communication point t (the components that communicate there):
 Before t0's exchange, an initial exchange in the Gauss-Seidel order gives
 every input a value. The values exchanged are the only values recorded: a
 row at time t holds each output as its component last gave it (at its
-latest communication point <= t), and each recorded input as last set.
+latest communication point <= t), and each recorded input as last set; each
+column has its variable's type (:mod:`orchestrator.cosim.columns`).
 
 Timing of a real digital controller, ``[<component>.timing]`` (see
 :class:`orchestrator.cosim.schema.Timing`): with h_c its step and t_k its
@@ -61,7 +62,7 @@ instants and the dropped samples are recorded in the results. With every
 timing at zero nothing of this happens: the component exchanges on the grid
 like any other.
 
-Divergence (a non-finite output, |y| beyond ``divergence_limit`` for an
+Divergence (a non-finite float output, |y| beyond ``divergence_limit`` for an
 output whose declared unit is rad, beyond ``state_limit`` for the
 ``controller``'s) and faults (an output ``fault`` that is not 0: the plant
 was given a non-finite command and switched that motor off) are checked
@@ -81,6 +82,7 @@ import pandas as pd
 
 from fmus import faults
 
+from . import columns as typed
 from .exchange import Exchange
 from ..fmu.description import unit_of
 from .instance import FmuError
@@ -134,16 +136,21 @@ def run(system, scenario, stop=None):
     """
     ex = Exchange(system, scenario)
     h, t0, J = scenario.base_step, scenario.start_time, scenario.base_steps
-    columns, row_of = ex.recorder(scenario.record)
+    columns, kinds, row_of = ex.recorder(scenario.record)
     shape = (J // _every(scenario) + 1, 1 + len(columns))
     _check_size(scenario, *shape)
-    rows = np.full(shape, np.nan)
+    # all Float64: one float array, as fast as ever; any other kind: a column of its own dtype
+    rows, store = (np.full(shape, np.nan), None) if typed.all_float64(kinds) else \
+        (None, typed.TypedRows(shape[0], kinds))
     n_rows = 0
 
     def record(t):
         nonlocal n_rows
-        rows[n_rows, 0] = t
-        rows[n_rows, 1:] = row_of()
+        if store is None:
+            rows[n_rows, 0] = t
+            rows[n_rows, 1:] = row_of()
+        else:
+            store.add(n_rows, t, row_of())
         n_rows += 1
 
     ex.initial_exchange()
@@ -155,17 +162,19 @@ def run(system, scenario, stop=None):
             raise KeyboardInterrupt(str(error)) from None
         diverged_at, reason = t0 + ex.j * h, str(error)
     wall = clock.perf_counter() - started
-    table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns)
+    table = pd.DataFrame(rows[:n_rows], columns=["time"] + columns) if store is None else \
+        store.frame(n_rows, columns)
     units = {"time": "s"}
     for column in columns:
         name, variable = column.split(".", 1)
         units[column] = unit_of(system.instances[name].variables[variable])
     table.attrs["units"] = units
+    table.attrs["types"] = types = typed.types_of(columns, kinds)
     info = dict(scenario=scenario.name, algorithm=scenario.algorithm, delay_steps=scenario.delay_steps,
-                base_step=h, stop_time=scenario.stop_time, units=units,
+                base_step=h, stop_time=scenario.stop_time, units=units, types=types,
                 components={n: dict(fmu=c.fmu, step=c.step) for n, c in scenario.components},
                 connections=[str(link) for link in system.links], order=list(system.order),
-                timing=ex.timing_record())
+                unconnected_inputs=system.unconnected, timing=ex.timing_record())
     for role in ("plant", "controller"):
         if role in scenario.names:
             info[f"{role}_step"] = scenario.component(role).step
