@@ -9,6 +9,8 @@ import collections
 
 Signal = collections.namedtuple("Signal", "name unit description")
 Signal.__doc__ = "A signal of an FMU's interface: ``name``, ``unit`` (FMI unit string, '' for none), ``description``."
+#: The start value every FMU of flexcosim declares for each of its inputs.
+INPUT_START = 0.0
 
 #: Link and motor angles, the plant's position outputs and the controllers' measurements [rad].
 ANGLES = (

@@ -10,6 +10,7 @@ import dataclasses
 
 from .. import fmi_backend as fmi
 from .. import units
+from ..signals import INPUT_START
 
 Causality = fmi.Causality
 
@@ -73,7 +74,7 @@ class Declarations:
                 vr = self.declare(each.name, causality, each.unit, each.description, getter=lambda k=k: self.output(k))
                 self._output_index[vr] = k
             else:  # setting an input invalidates the outputs
-                vr = self.declare(each.name, causality, each.unit, each.description, start=0.0,
+                vr = self.declare(each.name, causality, each.unit, each.description, start=INPUT_START,
                                   setter=lambda value, name=each.name: self._set_input(name, value))
                 self._input_index[vr] = each.name
 

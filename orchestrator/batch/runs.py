@@ -195,7 +195,7 @@ def _results(resolved, trace, k, status, values, stopped, checked, inputs, kept_
     if table is not None:
         times = trace.floats[trace.ops[:, 0] == schedule.RECORD][:rows]
         frame = pd.DataFrame(np.column_stack([times, table[:rows]]), columns=["time"] + list(trace.columns))
-        frame.attrs["units"] = trace.info["units"]
+        frame.attrs["units"], frame.attrs["types"] = trace.info["units"], trace.info["types"]
     info = dict(trace.info, engine="batch", q_ref=list(resolved.set_point))
     info["metrics"] = metrics.as_dict(values, kept_at >= 0, status != kernel.COMPLETED, diverged_at)
     info.update(_provenance(resolved))

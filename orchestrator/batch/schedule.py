@@ -28,9 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from fmus.signals import INPUT_START
+
 from .. import registry
 from ..cosim import master, system
 from ..cosim.exchange import Exchange
+from ..fmu.types import FLOAT64
 
 #: The operations of a schedule: ``(code, component, start, count)`` rows (see :class:`Schedule`).
 STEP, READ, SET, CHECK, RECORD = range(5)
@@ -55,17 +58,21 @@ class _Traced:
         self.path = Path(f"{model.name}.fmu")
         self.variables = {s.name: _Variable(s.name, "input", s.unit) for s in model.input_signals}
         self.variables.update({s.name: _Variable(s.name, "output", s.unit) for s in model.output_signals})
+        self.kinds = dict.fromkeys(self.variables, FLOAT64)  # a model's signals are all Float64
         self.outputs = [s.name for s in model.output_signals]
         self.inputs = [s.name for s in model.input_signals]
+
+    def start(self, name):
+        return INPUT_START
 
     def names(self, causality, unit=None):
         return [n for n, v in self.variables.items() if v.causality == causality and unit in (None, v.unit)]
 
-    def real_reader(self, names):
+    def reader(self, names):
         positions = [self.outputs.index(n) for n in names]
         return lambda: self.trace.read(self.index, positions)
 
-    def real_writer(self, names):
+    def writer(self, names):
         positions = [self.inputs.index(n) for n in names]
         return lambda values: self.trace.set(self.index, positions, values)
 
@@ -218,11 +225,11 @@ def trace(resolved):
     instances = {name: _Traced(name, model, k, log) for k, (name, model) in enumerate(zip(scenario.names, models))}
     feed = {name: {o: frozenset(i) for o, i in model.feedthrough.items()}
             for name, model in zip(scenario.names, models)}
-    links, order = system.connect(resolved, instances, feed)
-    traced = system.System(instances, links, feed, order)
+    links, order, unconnected = system.connect(resolved, instances, feed)
+    traced = system.System(instances, links, feed, order, unconnected)
     ex = _TracedExchange(traced, scenario, log)
     ex.system = traced
-    columns, row_of = ex.recorder(scenario.record)
+    columns, kinds, row_of = ex.recorder(scenario.record)
     ex.initial_exchange()
     master.walk(ex, scenario, lambda t: log.record(t, list(row_of())))
     ops, refs = np.array(log.ops, dtype=np.int64).reshape(-1, 4), np.array(log.refs, dtype=np.int64)
@@ -230,7 +237,7 @@ def trace(resolved):
     return Schedule(tuple(scenario.names), tuple(m.name for m in models), ops, refs,
                     np.array(log.floats, dtype=np.float64), np.array(log.grid, dtype=np.int64), slots, tuple(columns),
                     sum(1 for op in log.ops if op[0] == RECORD), ex,
-                    master.describe(ex.system, scenario, ex, columns))
+                    master.describe(ex.system, scenario, ex, columns, kinds))
 
 
 def _register_positions(ops):

@@ -2,7 +2,7 @@
 import importlib.metadata
 import platform
 
-from .results import file_digest
+from ..storage import file_digest
 
 _PACKAGES = ("flexcosim", "fmpy", "pythonfmu", "pythonfmu3", "numpy", "pandas", "scipy")
 
