@@ -127,26 +127,34 @@ class Tolerances:
     atol: float = param(1e-12, "1", "Absolute tolerance of the DOPRI5 integrator", minimum=0.0)
     event_tol: float = param(1e-12, "s", "Time tolerance of the located friction events (stick/slip switches)",
                             minimum=0.0)
+    # like an ODE solver's mxstep: about 300 s of the plant's motion, a few seconds of work
+    max_steps: float = param(100000.0, "1", "Most internal DOPRI5 steps (taken or rejected) in one communication "
+                             "step; beyond it the step fails (take shorter steps, or raise this)", minimum=1.0)
 
     def __post_init__(self):
-        require(self, ("rtol", "atol", "event_tol"))
+        require(self, ("rtol", "atol", "event_tol", "max_steps"))
 
 
 class IntegrationError(ArithmeticError):
     """The adaptive integrator could not meet its tolerance: ``IntegrationError(what, t)`` says what, and where.
 
-    ``what`` is :data:`NON_FINITE` or :data:`UNDERFLOW` with ``t`` the time into the interval [s], or
-    :data:`CHATTERING` with ``(t, max_switches, duration)``.
+    ``what`` is :data:`NON_FINITE` or :data:`UNDERFLOW` with ``t`` the time into the interval [s],
+    :data:`CHATTERING` with ``(t, max_switches, duration)``, or :data:`TOO_MANY_STEPS` with
+    ``(t, max_steps, duration)``.
     """
 
     def __str__(self):
         what, *numbers = self.args
         if what == CHATTERING:
             return f"more than {numbers[1]} mode switches in {numbers[2]:.6g} s"
+        if what == TOO_MANY_STEPS:
+            return (f"more than max_steps = {numbers[1]:.0f} internal steps in a step of {numbers[2]:.6g} s (at "
+                    f"t+{numbers[0]:.6g} s): take shorter communication steps, or raise the parameter max_steps")
         return f"{what} at t+{numbers[0]:.6g} s" if numbers else str(what)
 
 
-NON_FINITE, UNDERFLOW, CHATTERING = "non-finite state", "step size underflow", "chattering"
+NON_FINITE, UNDERFLOW, CHATTERING, TOO_MANY_STEPS = ("non-finite state", "step size underflow", "chattering",
+                                                      "too many steps")
 
 
 # The same tableau unrolled, for the stage loop of :func:`_attempt`.
@@ -208,7 +216,7 @@ def _growth(err):
     return 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * err ** -0.2))
 
 
-def dopri5_integrate(f, P, aux, x, duration, rtol, atol, h_start, z, x_new, max_step=math.inf):
+def dopri5_integrate(f, P, aux, x, duration, rtol, atol, h_start, z, x_new, max_step=math.inf, max_steps=math.inf):
     """Integrate ``dx/dt = f(P, x, aux)`` over ``duration`` with error-controlled DOPRI5.
 
     Parameters
@@ -230,6 +238,8 @@ def dopri5_integrate(f, P, aux, x, duration, rtol, atol, h_start, z, x_new, max_
         Buffers of the length of ``x``; overwritten.
     max_step : float
         Upper bound on the internal step [s].
+    max_steps : float
+        Upper bound on the internal steps, taken or rejected, of this call.
 
     Returns
     -------
@@ -243,12 +253,15 @@ def dopri5_integrate(f, P, aux, x, duration, rtol, atol, h_start, z, x_new, max_
     Raises
     ------
     IntegrationError
-        A non-finite state or a step size underflow.
+        A non-finite state, a step size underflow, or more than ``max_steps`` steps.
     """
-    t = 0.0
+    t, steps = 0.0, 0
     h_prop = min(h_start, max_step)
     k1 = f(P, x, aux)
     while duration - t > 1e-15 * max(1.0, duration):
+        steps += 1
+        if steps > max_steps:
+            raise IntegrationError(TOO_MANY_STEPS, t, max_steps, duration)
         remaining = duration - t
         h = min(h_prop, remaining)
         ks, err = _attempt(f, P, aux, x, k1, h, rtol, atol, z, x_new)
@@ -384,8 +397,8 @@ def dopri5_hybrid(f, events, switch, P, aux, x, duration, tol, h_start, z, x_new
     duration : float
         Length of the interval [s]; the last step lands exactly on its end.
     tol : Tolerances
-        ``rtol``, ``atol`` as in :func:`dopri5_integrate`, and ``event_tol`` [s]: an event is placed
-        at most this much after the sign change on the continuous extension.
+        ``rtol``, ``atol`` and ``max_steps`` as in :func:`dopri5_integrate`, and ``event_tol`` [s]: an
+        event is placed at most this much after the sign change on the continuous extension.
     h_start : float
         First trial step [s]; pass the step returned by the previous call.
     z, x_new : sequence of float
@@ -407,11 +420,14 @@ def dopri5_hybrid(f, events, switch, P, aux, x, duration, tol, h_start, z, x_new
     Raises
     ------
     IntegrationError
-        A non-finite state, a step size underflow, or too many switches.
+        A non-finite state, a step size underflow, too many steps or too many switches.
     """
-    t, h_prop, switches = 0.0, h_start, 0
+    t, h_prop, switches, steps = 0.0, h_start, 0, 0
     k1, g = f(P, x, aux), events(P, x, aux)
     while duration - t > 1e-15 * max(1.0, duration):
+        steps += 1
+        if steps > tol.max_steps:
+            raise IntegrationError(TOO_MANY_STEPS, t, tol.max_steps, duration)
         remaining = duration - t
         h = min(h_prop, remaining)
         ks, err = _attempt(f, P, aux, x, k1, h, tol.rtol, tol.atol, z, x_new)

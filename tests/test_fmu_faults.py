@@ -35,6 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 FATAL = 4
 #: The status of a refused call: fmi2Error (the loader's, from the error logged), fmi3Error.
 REFUSED = {2: 3, 3: 3}
+#: fmi2Discard, fmi3Discard: the step was not made, a shorter one may be.
+DISCARD = 2
 PLANT_OUTPUTS = [s.name for s in flexjoint.OUTPUTS]
 
 
@@ -348,6 +350,24 @@ def test_a_step_that_is_not_finite_and_positive_is_refused_and_changes_nothing(o
     assert serialized(inst) == before  # before: the controllers integrated backwards over a negative step
     assert inst.get(inst.names("output")) == outputs
     inst.step(0.01, 0.01)  # a valid step still works
+    assert serialized(inst) != before
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.12])
+def test_a_step_that_needs_more_internal_steps_than_max_steps_fails_and_changes_nothing(open_fmu, fmi, friction):
+    """Like an ODE solver's mxstep: doStep(0, 1e6) with a current applied would work for minutes; it
+    fails after max_steps internal steps instead, says how to go on, and leaves the plant as it was."""
+    inst = open_fmu("FlexJointPlant", {"max_steps": 400.0, "F_s1": friction, "F_c1": friction})
+    inst.set(["i_m1", "i_m2"], [0.5, 0.5])
+    before, outputs = serialized(inst), inst.get(inst.names("output"))
+    with pytest.raises(FMICallException) as failed:
+        inst.slave.doStep(0.0, 1e6)
+    assert failed.value.status == DISCARD
+    assert any("doStep at t = 0.0 failed: more than max_steps = 400 internal steps in a step of 1e+06 s (at t+"
+               in m and "take shorter communication steps, or raise the parameter max_steps" in m
+               for m in inst.messages), inst.messages
+    assert serialized(inst) == before and inst.get(inst.names("output")) == outputs
+    inst.step(0.0, 0.01)  # shorter steps go on
     assert serialized(inst) != before
 
 

@@ -9,6 +9,8 @@ continuous extension (order 4) with a bracketing root finder (Illinois regula fa
 its safeguard) to ``event_tol`` in time, cuts the step there, switches the mode and goes on. So a
 stuck motor is exactly at rest for as long as it is stuck, and breaks away at the located time.
 """
+import math
+
 from ..numerics import dopri5_hybrid, dopri5_integrate
 from . import flexjoint, friction
 
@@ -101,6 +103,7 @@ def step(P, x, tau, mode, duration, tol, h_start, z, x_new, dense):
         The other buffer.
     """
     if not flexjoint.has_friction(P):
-        return dopri5_integrate(flexjoint.derivatives, P, tau, x, duration, tol.rtol, tol.atol, h_start, z, x_new)
+        return dopri5_integrate(flexjoint.derivatives, P, tau, x, duration, tol.rtol, tol.atol, h_start, z, x_new,
+                                math.inf, tol.max_steps)
     mode[0], mode[1] = flexjoint.settled_mode(P, x, tau, mode)
     return dopri5_hybrid(derivatives, events, switch, P, (tau, mode), x, duration, tol, h_start, z, x_new, dense)
