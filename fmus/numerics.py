@@ -129,7 +129,7 @@ class Tolerances:
                             minimum=0.0)
     # like an ODE solver's mxstep: about 300 s of the plant's motion, a few seconds of work
     max_steps: float = param(100000.0, "1", "Most internal DOPRI5 steps (taken or rejected) in one communication "
-                             "step; beyond it the step fails (take shorter steps, or raise this)", minimum=1.0)
+                             "step; beyond it the step fails (take shorter steps, or raise this)", minimum=0.0)
 
     def __post_init__(self):
         require(self, ("rtol", "atol", "event_tol", "max_steps"))
