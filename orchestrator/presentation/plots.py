@@ -210,8 +210,9 @@ def scatter_grid(table, keys, metrics, path):
         for j, key in enumerate(keys):
             ax, x = axes[i, j], table[key].to_numpy(dtype=float)
             ok = np.isfinite(x) & np.isfinite(y)
-            ax.scatter(x[ok & good], y[ok & good], s=6, color="C0", label="converging")
-            ax.scatter(x[ok & ~good], y[ok & ~good], s=6, color="C3", label="not converging")
+            # markers of a line, not a scatter: a few times faster to draw for 10,000 samples, and alike here
+            ax.plot(x[ok & good], y[ok & good], "o", ms=2.2, color="C0", label="converging")
+            ax.plot(x[ok & ~good], y[ok & ~good], "o", ms=2.2, color="C3", label="not converging")
             ax.tick_params(labelsize=6)
             ax.grid(alpha=0.3)
             if i == len(metrics) - 1:
