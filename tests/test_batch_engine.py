@@ -113,6 +113,18 @@ def test_a_study_on_the_batch_engine_records_its_cross_check(tmp_path, fmu_dir, 
     pd.testing.assert_frame_equal(batch_table, fmu_table)
 
 
+@pytest.mark.parametrize("count", ["-1", "two"])
+def test_a_bad_crosscheck_count_is_bad_input(tmp_path, fmu_dir, capsys, count):
+    try:
+        code = _montecarlo(tmp_path / "out", fmu_dir, "--crosscheck", count)
+    except SystemExit as parsed:  # argparse refuses what is not an int
+        code = parsed.code
+    assert code == 2
+    assert not (tmp_path / "out").exists()
+    err = capsys.readouterr().err
+    assert "--crosscheck" in err and "Traceback" not in err
+
+
 def test_engines_that_disagree_end_the_study_with_exit_5_naming_the_runs(tmp_path, fmu_dir, capsys, monkeypatch):
     """A tolerance below 0 makes any run disagree: what a real disagreement would do, without one."""
     monkeypatch.setattr(agreement, "TOLERANCE", -1.0)

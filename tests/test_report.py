@@ -60,7 +60,10 @@ def _inputs():
                  euler_limits={"paper_c1": paper._euler_limits(X_CM_LIMITS),
                                "paper_int": paper._euler_limits(X_CL_LIMITS)},
                  converging_ratio=0.62,
-                 scan=(0.0002, 3.5), probe_factor=1.37)
+                 scan=(0.0002, 3.5), probe_factor=1.37,
+                 engines={"step_study": dict(name="batch", why="asked for (--engine batch)", crosscheck=dict(
+                     runs=[dict(name="s-000"), dict(name="s-001")], largest_difference_rad=2.5e-17,
+                     tolerance_rad=1e-8, agree=True))})
     return experiments, analyses, compared, study.limits(compared), probes, facts
 
 
@@ -94,6 +97,9 @@ def test_the_prose_states_the_values_it_is_given():
         " (others: x_cl2 167 ms, x_cm1 22.9 s, x_cm2 11.4 s, sigma1 2 s, sigma2 4 s), beside the analysed"
         " max_stable_step of 37.7 ms: they do not agree to 1 % (they differ by 17.9 %).",
         "the limits are 271 ms (C1) and beyond the scan (3.5 s) (Prop. 3)",
+        "The 2 runs ran on the batch engine (asked for (--engine batch)). 2 of them (s-000, s-001) also ran as FMU"
+        " co-simulations: their largest difference of any plant angle over the whole run is 2.5e-17 rad"
+        " (tolerance 1e-08 rad), and they agree.",
     ]:
         assert text in prose
     report = paper_report._report(*_inputs())  # the study grid is a table: not in the prose
@@ -101,6 +107,14 @@ def test_the_prose_states_the_values_it_is_given():
     assert "ρ = 1.000" not in report
     for old in OLD_PROSE:
         assert not re.search(rf"(?<![\d.]){re.escape(old)}(?!\d)", prose), old
+
+
+def test_the_engine_text_says_which_engine_ran_and_why():
+    assert paper_report.engine_text(dict(name="fmu", why="asked for (--engine fmu)"), 56) == \
+        "The 56 runs ran on the fmu engine (asked for (--engine fmu))."
+    record = dict(name="batch", why="w", crosscheck=dict(runs=[dict(name="a")], largest_difference_rad=0.25,
+                                                         tolerance_rad=1e-8, agree=False))
+    assert paper_report.engine_text(record, 3).endswith("is 0.25 rad (tolerance 1e-08 rad), and they DISAGREE.")
 
 
 def test_the_verdict_follows_the_comparison():

@@ -9,20 +9,38 @@ engine evaluates the FMUs' own functions, so the difference is 0 where the
 FMUs and the compiled loop round alike; a difference above :data:`TOLERANCE`
 or another ending fails the study (:class:`EnginesDisagree`), naming the runs.
 """
+import concurrent.futures
+import contextlib
+import dataclasses
 import math
 
 import numpy as np
 
 from fmus.signals import ANGLES
 
-from ..batch import runs as batch_runs
-from ..cosim import runs
-from ..errors import EnginesDisagree
+from ..errors import EnginesDisagree, FlexcosimError
+from . import engines, execute
 
 #: Runs of a study that are run both ways, by default.
 DEFAULT_RUNS = 3
 #: The largest difference of a plant angle [rad] that counts as agreement.
 TOLERANCE = 1e-8
+
+
+def check_count(count):
+    """Refuse a number of runs to cross-check that is not a whole number >= 0.
+
+    Parameters
+    ----------
+    count : int
+
+    Raises
+    ------
+    FlexcosimError
+        Naming ``--crosscheck`` and the value.
+    """
+    if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+        raise FlexcosimError(f"--crosscheck {count!r}: expected a whole number of runs >= 0 (0 checks none)")
 
 
 def chosen(names, count):
@@ -51,15 +69,34 @@ def _angles(table, plant):
     return [f"{plant}.{s.name}" for s in ANGLES if f"{plant}.{s.name}" in table]
 
 
-def compare(points, fmu_dir, plant="plant"):
-    """Run each resolved run on both engines and compare them.
+def _run_each(specs, engine, executor, stop, backend):
+    """Each spec's Results (its table kept) on ``engine``, through ``executor``; a run that failed: its message."""
+    found = {}
+
+    def keep(spec, outcome):
+        found[spec.name] = f"failed: {outcome}" if isinstance(outcome, FlexcosimError) else outcome[0]
+        return spec.name
+
+    execute.execute([dataclasses.replace(spec, table=True) for spec in specs], executor, stop=stop,
+                    abort=backend.abort, lost=backend.lost, engine=engine, keep=keep)
+    return found
+
+
+def compare(specs, backend, stop=None, plant="plant"):
+    """Run each spec on both engines, through the study's executor, and compare the two runs row by row.
+
+    The runs go to the study's workers (the batch engine's loop is loaded there, and the FMU runs
+    go in parallel); their tables come back to be compared and are not written.
 
     Parameters
     ----------
-    points : sequence of Resolved
+    specs : sequence of RunSpec
         Runs of flexcosim's own models.
-    fmu_dir : path-like
-        Where the FMUs are built.
+    backend : Backend
+        The study's (:func:`orchestrator.execution.executors.open_backend`); one without an executor
+        (every run of the study was finished before) runs them on a thread of this process.
+    stop : StopRequest, optional
+        As for :func:`orchestrator.execution.execute.execute`.
     plant : str
         The plant's component name.
 
@@ -67,22 +104,38 @@ def compare(points, fmu_dir, plant="plant"):
     -------
     dict
         ``runs``: per run its ``name``, ``largest_difference_rad`` (over every recorded angle of the
-        plant and every row), both ``status`` es and ``agree``; ``largest_difference_rad`` over all;
-        ``tolerance_rad``; ``agree``.
+        plant and every row; inf where the tables cannot be compared), both ``status`` es and
+        ``agree``; ``largest_difference_rad`` over all; ``tolerance_rad``; ``agree``.
+
+    Raises
+    ------
+    Interrupted
+        A stop signal arrived.
+    WorkerLost
+        A worker died under a run.
     """
-    checked = []
-    for resolved in points:
-        b, f = batch_runs.simulate_one(resolved), runs.simulate(resolved, fmu_dir)
-        columns = _angles(f.table, plant)
-        same_rows = len(f.table) == len(b.table)
-        difference = (float(np.max(np.abs(f.table[columns].to_numpy() - b.table[columns].to_numpy())))
-                      if same_rows and len(f.table) and columns else math.inf)
-        agree = same_rows and difference <= TOLERANCE and b.status == f.status
-        checked.append(dict(name=resolved.scenario.name, largest_difference_rad=difference, status_batch=b.status,
-                            status_fmu=f.status, agree=agree))
+    if not specs:
+        return dict(runs=[], largest_difference_rad=0.0, tolerance_rad=TOLERANCE, agree=True)
+    with contextlib.ExitStack() as stack:
+        executor = backend.executor or stack.enter_context(concurrent.futures.ThreadPoolExecutor(1))
+        batch = _run_each(specs, dataclasses.replace(engines.BATCH, chunk_size=len(specs)), executor, stop, backend)
+        fmu = _run_each(specs, engines.FMU, executor, stop, backend)
+    checked = [_compared(spec.name, batch[spec.name], fmu[spec.name], plant) for spec in specs]
     largest = max((c["largest_difference_rad"] for c in checked), default=0.0)
     return dict(runs=checked, largest_difference_rad=largest, tolerance_rad=TOLERANCE,
                 agree=all(c["agree"] for c in checked))
+
+
+def _compared(name, b, f, plant):
+    """One run's entry of :func:`compare` (``b``, ``f``: its Results on each engine, or a failure's message)."""
+    status_b, status_f = (r if isinstance(r, str) else r.status for r in (b, f))
+    difference = math.inf
+    if not isinstance(b, str) and not isinstance(f, str):
+        columns = _angles(f.table, plant)
+        if len(f.table) == len(b.table) and len(f.table) and columns:
+            difference = float(np.max(np.abs(f.table[columns].to_numpy() - b.table[columns].to_numpy())))
+    return dict(name=name, largest_difference_rad=difference, status_batch=status_b, status_fmu=status_f,
+                agree=difference <= TOLERANCE and status_b == status_f)
 
 
 def require(result, study):

@@ -20,7 +20,7 @@ from . import engines, executors, worker
 
 
 def execute(specs, executor, progress=None, stop=None, abort=None, share=None, tolerate=False, lost=None,
-            engine=engines.FMU):
+            engine=engines.FMU, keep=None):
     """Run specs on an executor, in the engine's chunks; write each run's files on this side as its data arrive.
 
     A worker writes nothing (:func:`orchestrator.execution.worker.work`); it
@@ -53,11 +53,15 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
         (:attr:`orchestrator.execution.executors.Backend.lost`).
     engine : engine
         Runs the chunks (:data:`orchestrator.execution.engines.FMU` by default).
+    keep : callable, optional
+        ``keep(spec, outcome)``, in place of writing the run's files: what the caller does with
+        each outcome (``(results, failures)`` or the FlexcosimError of that run); its return
+        value is the run's entry in the list returned.
 
     Returns
     -------
     list of tuple
-        ``(name, status, metrics)`` per run, in the order the runs finished.
+        ``(name, status, metrics)`` per run, in the order the runs finished (or what ``keep`` gives).
 
     Raises
     ------
@@ -104,7 +108,7 @@ def execute(specs, executor, progress=None, stop=None, abort=None, share=None, t
                     continue
                 for spec, outcome in zip(chunk, outcomes):
                     try:
-                        done.append(_store(spec, outcome, tolerate))
+                        done.append(keep(spec, outcome) if keep else _store(spec, outcome, tolerate))
                     except BaseException as error:  # the runs that finished beside it are written first
                         failure = failure or error
                         continue

@@ -32,7 +32,7 @@ def write(found, out):
         The path of ``report.md``.
     """
     text = (_report(found.experiments, found.analyses, found.compared, found.bounds, found.probes, found.facts)
-            + "\n" + hardware_section(found.hardware))
+            + "\n" + hardware_section(found.hardware, found.facts["engines"]["hardware_study"]))
     report = out / "report.md"
     atomic_write(report, lambda h: h.write(text))
     return report
@@ -101,6 +101,30 @@ def _euler_text(name, limits, analysed):
     gap = abs(value - analysed) / analysed
     verdict = "they agree to 1 %" if gap <= 0.01 else f"they do not agree to 1 % (they differ by {gap * 100:.3g} %)"
     return text + f"{_time(analysed)}: {verdict}."
+
+
+def engine_text(record, runs):
+    """The sentences of a study's engine: which ran its runs, why, and (the batch engine) its cross-check.
+
+    Parameters
+    ----------
+    record : dict
+        The study's ``engine.json``.
+    runs : int
+        How many runs the study has.
+
+    Returns
+    -------
+    str
+    """
+    text = f"The {runs} runs ran on the {record['name']} engine ({record['why']})."
+    check = record.get("crosscheck")
+    if check:
+        names = ", ".join(c["name"] for c in check["runs"])
+        text += (f" {len(check['runs'])} of them ({names}) also ran as FMU co-simulations: their largest "
+                 f"difference of any plant angle over the whole run is {check['largest_difference_rad']:.3g} rad "
+                 f"(tolerance {check['tolerance_rad']:g} rad), and they {'agree' if check['agree'] else 'DISAGREE'}.")
+    return text
 
 
 def _time(seconds):
@@ -209,6 +233,8 @@ loop at that step is below 1.
 
 {_markdown(grid)}
 
+{engine_text(facts["engines"]["step_study"], len(compared))}
+
 ### Predicted against observed stability limits
 
 {_markdown(bounds)}
@@ -253,13 +279,15 @@ def claims_markdown(rows):
     return "\n".join(lines + [""] + notes)
 
 
-def hardware_section(found):
+def hardware_section(found, engine):
     """report.md's section on the paper's claims: the hardware set-up, the claims table, the study's figure.
 
     Parameters
     ----------
     found : Hardware
         From :func:`orchestrator.studies.hardware.run`.
+    engine : dict
+        The hardware study's ``engine.json`` (:func:`engine_text`).
 
     Returns
     -------
@@ -287,7 +315,7 @@ the total variation of i_m1 + i_m2 per second over the last 5 s.
 ### The hardware study
 
 {found.runs_in_study} runs: encoder resolution x controller step x controller, friction on
-(`hardware_study/summary.csv`).
+(`hardware_study/summary.csv`). {engine_text(engine, found.runs_in_study)}
 
 ![chatter and final error against the step](hardware_study/{hardware.FIGURE})
 """

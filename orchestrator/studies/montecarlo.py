@@ -304,6 +304,7 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
         A stop signal; the finished runs are kept, nothing else is written.
     """
     check_format(table_format)
+    agreement.check_count(crosscheck)
     if table_format != "csv" and not tables:  # it would write nothing in that format
         raise FlexcosimError(f"table format {table_format!r}: a study keeps the samples' tables only with --tables "
                              f"(tables=True)")
@@ -331,20 +332,19 @@ def montecarlo(scenario, out_dir, fmu_dir="build/fmus", samples=None, seed=None,
             f"{rejected} rejected, {len(pending)} to run")
         done = run_all((planned.spec(s) for s in pending), backend, scenario.name, stop, len(pending), tolerate=True,
                        engine=engines.sized(choice.engine, len(pending), jobs, tables))
-        record = _engine_record(planned, choice, crosscheck, fmu_dir)
+        record = _engine_record(planned, choice, crosscheck, backend, stop)
     study = summarize(planned, done, figures, record)
     agreement.require(record.get("crosscheck", {"runs": []}), scenario.name)
     return study
 
 
-def _engine_record(planned, choice, count, fmu_dir):
+def _engine_record(planned, choice, count, backend, stop):
     """What ``montecarlo.json`` says of the engine: which, why, and (batch) the samples run on both engines."""
     record = dict(name=choice.name, why=choice.why)
     if choice.name == "batch":
         ran = [s for s in planned.samples if not s.rejected]
-        picked = [ran[k] for k in agreement.chosen([s.name for s in ran], count)]
-        record["crosscheck"] = agreement.compare([_resolved(planned.scenario, s.index, s.values) for s in picked],
-                                                 fmu_dir)
+        picked = [ran[k] for k in agreement.chosen(ran, count)]
+        record["crosscheck"] = agreement.compare([planned.spec(s) for s in picked], backend, stop)
     return record
 
 

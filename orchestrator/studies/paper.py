@@ -5,6 +5,7 @@
 writes the report from them.
 """
 import dataclasses
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -20,6 +21,7 @@ from ..cosim.scenario import expand, load, validate
 from ..errors import FlexcosimError
 from ..storage import atomic_write
 from . import hardware, step_study, sweeps
+from .folders import ENGINE
 
 EXPERIMENTS = ("paper_c1", "paper_c2", "paper_c3", "paper_int", "pi_pbc")
 C1, PROP3 = "paper_c1", "paper_int"  # the experiments the report's prose compares
@@ -157,7 +159,9 @@ def paper(out, fmu_dir="build/fmus", jobs=2, scenarios_dir=None, log=print, figu
     probes = pd.DataFrame(probes)
     atomic_write(out / "step_study_comparison.csv", lambda h: compared.to_csv(h, index=False))
     found = hardware.run(hardware_runs, hardware_study, nominal, out, fmu_dir, jobs, log, figures)
-    return Paper(pd.DataFrame(rows), pd.DataFrame(analyses), compared, bounds, probes, _facts(experiments), found)
+    facts = _facts(experiments)
+    facts["engines"] = {folder: json.loads((out / folder / ENGINE).read_text()) for folder in (STUDY, hardware.STUDY)}
+    return Paper(pd.DataFrame(rows), pd.DataFrame(analyses), compared, bounds, probes, facts, found)
 
 
 def _setup(resolved):

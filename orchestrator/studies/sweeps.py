@@ -180,6 +180,7 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
         The points run on both engines disagree; the summary is written.
     """
     check_format(table_format)
+    agreement.check_count(crosscheck)
     planned = plan(scenario, out_dir, fmu_dir, table_format)  # pure: a bad value fails here, before anything is written
     points = [resolve(validate(s.raw, s.source)) for s in planned.specs]
     choice = engines.choose(points, engine)
@@ -201,8 +202,8 @@ def sweep(scenario, out_dir, fmu_dir="build/fmus", jobs=None, log=print, executo
         done = run_all(pending, backend, scenario.name, stop, engine=engines.sized(choice.engine, len(pending), jobs))
         record = dict(name=choice.name, why=choice.why)
         if choice.name == "batch":
-            record["crosscheck"] = agreement.compare([points[k] for k in agreement.chosen(points, crosscheck)],
-                                                     fmu_dir)
+            record["crosscheck"] = agreement.compare([planned.specs[k] for k in agreement.chosen(points, crosscheck)],
+                                                     backend, stop)
     summary = summarize(scenario, planned, done, figures)
     atomic_write(Path(planned.out_dir) / ENGINE, lambda h: json.dump(strict_json(record), h, indent=2))
     agreement.require(record.get("crosscheck", {"runs": []}), scenario.name)
