@@ -172,3 +172,34 @@ def test_the_graph_sees_every_kind_of_import(tmp_path):
                      "orchestrator.low": {"orchestrator.mid"}, "orchestrator.mid": {"fmus.a", "orchestrator.low"},
                      "orchestrator.top": {"orchestrator.mid", "fmus"}}
     assert circles(graph) == [["orchestrator.low", "orchestrator.mid"]]
+
+
+def _third_party_imports(root=ROOT):
+    """Top-level names of the modules that the code of :data:`PACKAGES` imports from outside itself and the stdlib."""
+    import sys
+
+    found = set()
+    for path, _ in modules(root).values():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                found.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                found.add(node.module.split(".")[0])
+    return {name for name in found - set(PACKAGES) if name not in sys.stdlib_module_names}
+
+
+def test_every_package_the_code_imports_is_a_declared_dependency():
+    """``pip install -e .`` (with the extras for what is imported only where they serve) is all the set-up."""
+    import importlib.metadata
+    import re
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    requirements = project["dependencies"] + [r for extra in project["optional-dependencies"].values() for r in extra]
+    declared = {re.split(r"[ <>=!;\[]", r, maxsplit=1)[0].lower().replace("_", "-") for r in requirements}
+    distributions = importlib.metadata.packages_distributions()
+    missing = {}
+    for name in _third_party_imports():
+        names = distributions.get(name) or [name]  # not installed here (tomli on Python 3.11): its own name
+        if not {d.lower().replace("_", "-") for d in names} & declared:
+            missing[name] = names
+    assert not missing, f"imported, not declared in pyproject.toml: {missing}"
